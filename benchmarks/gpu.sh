@@ -56,6 +56,10 @@ variants)
     XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
     $bench --out /tmp/v2 --batches 31 4096 --cpu-batches --repeats 3 --no-tune
   cp /tmp/v2/results.json "$out/v_cmdbuf.json"
+  section tune_cmdbuf 170 env \
+    XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
+    $bench --out /tmp/v3 --batches --cpu-batches --tune-backends mjx
+  cp /tmp/v3/results.json "$out/v_tune_cmdbuf.json"
   ;;
 *)
   echo "unknown stage: $stage" >&2
