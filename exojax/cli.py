@@ -98,6 +98,7 @@ def tune(args) -> int:
         f"{zn_itae['knee']:.4g} {zn_itae['ankle']:.4g}) in {result['wall_s']:.1f} s -> "
         f"{args.out}/result.json"
     )
+    print(f"engine: {result['backend']} ({result['backend_why']})")
     return 0
 
 

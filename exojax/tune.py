@@ -21,9 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from exojax import JOINT_KINDS, checkpoint, rollout_mujoco, swarm, zn
+from exojax import JOINT_KINDS, checkpoint, engine_choice, rollout_mujoco, swarm, zn
 from exojax import config as cfg
 from exojax.task import Task
+
+# Measured throughput per accelerator, condensed from benchmarks/results.json.
+THROUGHPUT = pathlib.Path(__file__).with_name("throughput.json")
 
 RUN_FILES = (
     "run.json",
@@ -45,11 +48,36 @@ def accelerator_present() -> bool:
     return jax.default_backend() != "cpu"
 
 
-def resolve_backend(name: str) -> str:
-    """`auto` takes MJX where JAX sees an accelerator, else the C engine."""
-    if name == "auto":
-        return "mjx" if accelerator_present() else "mujoco"
-    return name
+def rollouts_per_iteration(mode: str, particles: int) -> int:
+    """The batch of one iteration: every particle's rollout and the swarms' bests together."""
+    return (3 if mode == "cooperative" else 1) * particles + 1
+
+
+def throughput_table() -> dict:
+    """Measured throughput per accelerator (see `exojax.engine_choice`); {} if none is kept."""
+    return json.loads(THROUGHPUT.read_text()) if THROUGHPUT.exists() else {}
+
+
+def choose_backend(
+    config: cfg.Config, steps: int, started_on: str | None = None
+) -> engine_choice.Choice:
+    """The engine to tune on: the one asked for, the one a resumed run started on, or for `auto`
+    the one predicted to finish the run's iterations (of `steps` each) first on this machine."""
+    asked = config.run.backend
+    if asked != "auto":
+        return engine_choice.Choice(asked, "asked for", {})
+    if started_on is not None:
+        # A resumed run stays on its engine: float32 MJX and the float64 C engine take
+        # different paths, and only the same engine ends where the run would have.
+        return engine_choice.Choice(started_on, "the run was started on it", {})
+    return engine_choice.choose(
+        throughput_table(),
+        device_name("mjx") if accelerator_present() else None,
+        rollouts_per_iteration(config.run.mode, config.swarm.particles),
+        steps,
+        config.swarm.iterations,
+        os.cpu_count() or 1,
+    )
 
 
 def device_name(backend: str) -> str:
@@ -150,21 +178,33 @@ def _stored(out: pathlib.Path, name: str) -> dict:
         raise RunError(f"cannot resume {out}: its {name} is unreadable ({err})") from None
 
 
+def started_backend(out: pathlib.Path) -> str | None:
+    """The engine a run directory's run was started on (None for a new run)."""
+    return _stored(out, "run.json").get("backend") if (out / "run.json").exists() else None
+
+
+def _without_backend(config_dict: dict) -> dict:
+    return {**config_dict, "run": {k: v for k, v in config_dict["run"].items() if k != "backend"}}
+
+
 def prepare_run_dir(
-    out: pathlib.Path, config: cfg.Config, backend: str, resume: bool, force: bool
+    out: pathlib.Path,
+    config: cfg.Config,
+    choice: engine_choice.Choice,
+    resume: bool,
+    force: bool,
 ) -> None:
     if resume:
-        if _stored(out, "config.json") != json.loads(json.dumps(cfg.to_dict(config))):
+        stored = _without_backend(_stored(out, "config.json"))
+        if stored != _without_backend(json.loads(json.dumps(cfg.to_dict(config)))):
             raise RunError(
                 f"{out} was started with another configuration; resume it with the "
                 "same config and options, or --force to start over"
             )
         # float32 MJX and the float64 C engine take different paths: a resume on the other
         # engine would not end where the run would have.
-        started_on = (
-            _stored(out, "run.json").get("backend") if (out / "run.json").exists() else None
-        )
-        if started_on not in (None, backend):
+        started_on = started_backend(out)
+        if started_on not in (None, choice.backend):
             raise RunError(
                 f"{out} was tuned on {started_on}; resume it there (--backend {started_on})"
             )
@@ -178,7 +218,10 @@ def prepare_run_dir(
                 path.unlink()
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(config), indent=2) + "\n")
-    (out / "run.json").write_text(json.dumps({"backend": backend}) + "\n")
+    run_info = {"backend": choice.backend, "why": choice.reason}
+    if choice.predicted_s:
+        run_info["predicted_s"] = choice.predicted_s
+    (out / "run.json").write_text(json.dumps(run_info, indent=2) + "\n")
 
 
 def run(
@@ -199,10 +242,11 @@ def run(
     """
     out = pathlib.Path(out)
     check_run_dir(out, resume, force)
-    backend = resolve_backend(config.run.backend)
-    prepare_run_dir(out, config, backend, resume, force)
-    started = time.perf_counter()
     task = cfg.build_task(config)
+    choice = choose_backend(config, task.steps, started_backend(out) if resume else None)
+    backend = choice.backend
+    prepare_run_dir(out, config, choice, resume, force)
+    started = time.perf_counter()
     mode, swarm_config = config.run.mode, config.swarm
 
     if (out / "zn.json").exists():
@@ -290,6 +334,7 @@ def run(
         earlier + time.perf_counter() - started,
     )
     result["final_set"] = ("swarm bests", "best rolled out together")[chosen]
+    result["backend_why"] = choice.reason
     write_outputs(out, result, history)
     return result
 

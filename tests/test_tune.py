@@ -152,15 +152,43 @@ def test_stopped_run_resumes_to_the_same_gains(tmp_path):
         assert h1[key] == h2[key], key
 
 
-def test_resume_on_another_backend_is_refused(tmp_path, monkeypatch):
-    """A run whose `auto` backend was the C engine is not continued on MJX elsewhere."""
+def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatch):
+    """A run `auto` put on the C engine resumes there where JAX now sees an accelerator (whose
+    figures would pick MJX); naming the other engine is refused with one line."""
     from exojax import config, tune
 
     cfg = config.load(_config(tmp_path, iterations=3, backend="auto"))
     assert tune.run(cfg, tmp_path / "run", stop_after=1) == {}
+    run_info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run_info == {"backend": "mujoco", "why": "JAX sees no accelerator"}
     monkeypatch.setattr(tune, "accelerator_present", lambda: True)  # as on a GPU machine
+    monkeypatch.setattr(tune, "throughput_table", lambda: {})  # no figures: auto would take MJX
     with pytest.raises(tune.RunError, match="tuned on mujoco"):
-        tune.run(cfg, tmp_path / "run", resume=True)
+        tune.run(config.override(cfg, backend="mjx"), tmp_path / "run", resume=True)
+    result = tune.run(cfg, tmp_path / "run", resume=True)
+    assert result["backend"] == "mujoco" and result["backend_why"] == "the run was started on it"
+
+
+def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
+    """With an accelerator and figures where MJX is far slower at this batch, auto takes the C
+    engine, and run.json says why with both predictions."""
+    from exojax import config, tune
+
+    slow_mjx = {
+        "mjx": [[30, 10.0], [4096, 1000.0]],
+        "mjx_compile_s": 1.0,
+        "mujoco_thread_steps_per_s": 1e5,
+        "threads": 2,
+    }
+    monkeypatch.setattr(tune, "accelerator_present", lambda: True)
+    monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:Card")
+    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": slow_mjx})
+    cfg = config.load(_config(tmp_path, iterations=2, backend="auto"))
+    assert tune.run(cfg, tmp_path / "run", stop_after=0) == {}
+    run_info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert run_info["backend"] == "mujoco"
+    assert run_info["predicted_s"]["mujoco"] < run_info["predicted_s"]["mjx"]
+    assert "7 rollouts x 2 calls" in run_info["why"]
 
 
 def test_unreadable_run_files_give_one_line(tmp_path, capsys):

@@ -136,7 +136,10 @@ def compare(
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    backend = tune.resolve_backend(config.run.backend)
+    # One engine for every run of the comparison, chosen once for the batch of one tune.
+    steps = cfg.build_task(config).steps
+    backend = tune.choose_backend(config, steps).backend
+    config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
     if (out / "zn.json").exists():

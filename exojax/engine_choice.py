@@ -1,0 +1,113 @@
+"""Which engine finishes a batch of rollouts first, predicted from measured throughput.
+
+`--backend auto` asks this. The figures are the benchmark's (`benchmarks/results.json`),
+condensed per accelerator into `exojax/throughput.json` by `condense`:
+
+- MJX: steps per second at each measured batch size, read at the batch at hand by log-log
+  interpolation (clamped at the ends), and the compile time of its first call, paid once.
+- The C engine: `mujoco.batch` gives each thread whole simulations, so B simulations on n
+  threads take ceil(B / n) rounds of one simulation at one thread's rate. That rate is fitted
+  to the same run's C-engine rows (the host of the measured accelerator).
+
+Pure: the table comes in as a dict, the answer goes out with the reason and both predictions.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+
+class Choice(NamedTuple):
+    backend: str  # "mjx" | "mujoco"
+    reason: str
+    predicted_s: dict  # backend -> predicted wall seconds (absent where there is no figure)
+
+
+def condense(results: dict) -> dict:
+    """One accelerator's entry for the table, from a benchmark's results.json."""
+    mjx = sorted((r for r in results["rows"] if r["backend"] == "mjx"), key=lambda r: r["batch"])
+    cpu = [r for r in results["rows"] if r["backend"] == "mujoco"]
+    if not mjx or not cpu:
+        raise ValueError("the results hold no MJX rows or no C-engine rows")
+    threads = int(results["host"]["cpu_count"])
+    # Rate of one thread, fitted over the C-engine rows by the rounds model (least squares
+    # through the origin of wall per step against rounds).
+    rounds = [math.ceil(r["batch"] / threads) for r in cpu]
+    per_step = [r["wall_s"] / r["steps"] for r in cpu]
+    seconds_per_round_step = sum(k * w for k, w in zip(rounds, per_step, strict=True)) / sum(
+        k * k for k in rounds
+    )
+    return {
+        "date": results["date"],
+        "command": results["command"],
+        "mjx": [[r["batch"], r["steps_per_s"]] for r in mjx],
+        "mjx_compile_s": max(r["first_call_s"] - r["wall_s"] for r in mjx),
+        "mujoco_thread_steps_per_s": 1.0 / seconds_per_round_step,
+        "threads": threads,
+    }
+
+
+def mjx_steps_per_s(points: list, batch: int) -> float:
+    """Throughput at `batch` from measured (batch, steps/s) points, log-log interpolated."""
+    points = sorted(points)
+    if batch <= points[0][0]:
+        # Below the smallest measured batch a GPU is latency-bound: the time per step stays.
+        return points[0][1] * batch / points[0][0]
+    if batch >= points[-1][0]:
+        return points[-1][1]
+    for (b0, s0), (b1, s1) in zip(points, points[1:], strict=False):
+        if b0 <= batch <= b1:
+            f = (math.log(batch) - math.log(b0)) / (math.log(b1) - math.log(b0))
+            return math.exp(math.log(s0) + f * (math.log(s1) - math.log(s0)))
+    raise AssertionError("unreachable: batch is inside the measured range")
+
+
+def predict(entry: dict, batch: int, steps: int, calls: int, threads: int) -> dict:
+    """Predicted wall seconds of `calls` calls of `batch` rollouts of `steps` on each engine."""
+    mjx_call = batch * steps / mjx_steps_per_s(entry["mjx"], batch)
+    mujoco_call = math.ceil(batch / threads) * steps / entry["mujoco_thread_steps_per_s"]
+    return {"mjx": entry["mjx_compile_s"] + calls * mjx_call, "mujoco": calls * mujoco_call}
+
+
+def choose(
+    table: dict, accelerator: str | None, batch: int, steps: int, calls: int, threads: int
+) -> Choice:
+    """The engine predicted to finish first on this machine.
+
+    Args:
+        table: accelerator name (as `tune.device_name` gives it, e.g. "gpu:NVIDIA H100 80GB
+            HBM3") -> `condense` entry.
+        accelerator: the JAX device at hand, or None where JAX sees only the CPU.
+        batch, steps, calls: rollouts per call, physics steps per rollout, calls.
+        threads: the cores the C engine would run on here.
+    """
+    if accelerator is None:
+        return Choice("mujoco", "JAX sees no accelerator", {})
+    entry, source = table.get(accelerator), accelerator
+    if entry is None and table:
+        # Another card's figures beat none: the choice is coarse (an order of magnitude
+        # separates the engines away from the crossover), and the reason says which were used.
+        source = sorted(table)[0]
+        entry = table[source]
+    if entry is None:
+        return Choice("mjx", f"no throughput figures for {accelerator}; taking MJX", {})
+    predicted = predict(entry, batch, steps, calls, threads)
+    backend = min(predicted, key=predicted.get)
+    other = "mujoco" if backend == "mjx" else "mjx"
+    figures = "" if source == accelerator else f" (figures of {source})"
+    reason = (
+        f"{batch} rollouts x {calls} calls: {backend} predicted {predicted[backend]:.0f} s, "
+        f"{other} {predicted[other]:.0f} s on {threads} threads{figures}"
+    )
+    return Choice(backend, reason, predicted)
+
+
+def crossover(entry: dict, threads: int, limit: int = 1 << 16) -> int:
+    """The smallest batch above which MJX runs more steps per second than the C engine on
+    `threads` threads, compile excluded (`limit` where it never does up to there)."""
+    for batch in range(1, limit):
+        cpu = batch / math.ceil(batch / threads) * entry["mujoco_thread_steps_per_s"]
+        if mjx_steps_per_s(entry["mjx"], batch) > cpu:
+            return batch
+    return limit
