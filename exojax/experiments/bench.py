@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from exojax import config as cfg
-from exojax import rollout_mujoco
+from exojax import engine_choice, rollout_mujoco
 
 PAPER = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "paper.toml"
 
@@ -211,7 +211,18 @@ def main(argv=None) -> int:
             save()
 
         bench_tune(args.tune_backends, args.out, args.tune_config, save_tune)
-    plot(rows, args.out / "throughput.png", f"{result['card']}, {task.steps} steps, contact on")
+    if {r["backend"] for r in rows} == {"mjx", "mujoco"}:
+        entry = engine_choice.condense(result)
+        # Steady state (compile excluded), on this machine's cores.
+        result["crossover_batch"] = engine_choice.crossover(
+            entry, result["host"]["cpu_count"], limit=65536
+        )
+        save()
+        print(
+            f"crossover: MJX runs more steps/s than the C engine above {result['crossover_batch']}"
+        )
+    if rows:
+        plot(rows, args.out / "throughput.png", f"{result['card']}, {task.steps} steps, contact on")
     return 0
 
 
