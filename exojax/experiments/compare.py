@@ -142,19 +142,28 @@ def compare(
     config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
+    # What the Z-N stage depends on: the model (the subject) and its own settings.
+    zn_inputs = {k: cfg.to_dict(config)[k] for k in ("subject", "zn")}
     if (out / "zn.json").exists():
         zn_result = json.loads((out / "zn.json").read_text())
-        zn_s = (
-            json.loads((out / "zn_wall.json").read_text())["wall_s"]
+        stage = (
+            json.loads((out / "zn_wall.json").read_text())
             if (out / "zn_wall.json").exists()
-            else 0.0
+            else {}
         )
+        if stage.get("inputs") != json.loads(json.dumps(zn_inputs)):
+            raise CompareError(
+                f"{out}/zn.json was found for another subject or [zn] settings: use --force"
+            )
+        zn_s = stage["wall_s"]
     else:
         _say("Z-N stage")
         zn_result = zn.run_zn(cfg.build_task(config).mj_model, config.zn)
         zn_s = time.perf_counter() - tick
         (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
-        (out / "zn_wall.json").write_text(json.dumps({"wall_s": zn_s}) + "\n")
+        (out / "zn_wall.json").write_text(
+            json.dumps({"wall_s": zn_s, "inputs": zn_inputs}, indent=2) + "\n"
+        )
 
     results_of = {m: [] for m in METHODS}
     histories = {"pso": [], "apso": []}
