@@ -245,14 +245,36 @@ def test_kill_9_then_resume_equals_uninterrupted(tmp_path):
     assert r1["itae"] == r2["itae"]
 
 
-def test_mjx_backend_end_to_end(tmp_path):
-    """The tuner runs on the MJX backend (one fused jitted iteration) at a tiny size."""
+def test_mjx_backend_end_to_end_compiles_its_iteration_once(tmp_path):
+    """The tuner runs on the MJX backend at a tiny size, and the fused iteration (rollout and
+    update in one program) is compiled once for the whole run, final re-scores included: a
+    host array passed where a device one was would compile it again (seen: three times)."""
+    import logging
+
+    import jax
+
+    compiled = []
+
+    class Compiles(logging.Handler):
+        def emit(self, record):
+            if record.getMessage().startswith("Compiling jit(fused)"):
+                compiled.append(record.getMessage())
+
+    handler = Compiles()
+    logging.getLogger("jax").addHandler(handler)
     out = tmp_path / "mjx"
-    result = _tune(_config(tmp_path, steps=60, particles=4, iterations=2, backend="mjx"), out)
+    try:
+        with jax.log_compiles(True):
+            result = _tune(
+                _config(tmp_path, steps=60, particles=4, iterations=3, backend="mjx"), out
+            )
+    finally:
+        logging.getLogger("jax").removeHandler(handler)
+    assert len(compiled) == 1, compiled
     assert result["backend"] == "mjx"
     assert all(np.isfinite(result["itae"][k]) for k in JOINT_KINDS)
     history = json.loads((out / "history.json").read_text())
-    assert len(history["best"]["hip"]) == 2
+    assert len(history["best"]["hip"]) == 3
 
 
 def test_cooperative_mode_runs_end_to_end(tmp_path):
