@@ -126,19 +126,16 @@ def evaluate(args) -> int:
 
 def user_errors() -> tuple[type[Exception], ...]:
     """The exceptions that mean bad input: reported in one line with exit status 2, no traceback."""
-    from exojax import evaluate, model, tune, zn  # noqa: PLC0415
+    from exojax import evaluate, model, run_dir, zn  # noqa: PLC0415
 
     return (
         UsageError,
         cfg.ConfigError,
         evaluate.GainsError,
         model.ModelError,
-        tune.RunError,
+        run_dir.RunError,
         zn.ZNError,
     )
-
-
-# A comparison started before the rename looks this name up lazily, on its error path, from
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -155,7 +155,7 @@ def test_stopped_run_resumes_to_the_same_gains(tmp_path):
 def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatch):
     """A run `auto` put on the C engine resumes there where JAX now sees an accelerator (whose
     figures would pick MJX); naming the other engine is refused with one line."""
-    from exojax import config, tune
+    from exojax import config, run_dir, tune
 
     cfg = config.load(_config(tmp_path, iterations=3, backend="auto"))
     assert tune.run(cfg, tmp_path / "run", stop_after=1) == {}
@@ -163,7 +163,7 @@ def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatc
     assert run_info == {"backend": "mujoco", "why": "JAX sees no accelerator"}
     monkeypatch.setattr(tune, "accelerator_present", lambda: True)  # as on a GPU machine
     monkeypatch.setattr(tune, "throughput_table", lambda: {})  # no figures: auto would take MJX
-    with pytest.raises(tune.RunError, match="tuned on mujoco"):
+    with pytest.raises(run_dir.RunError, match="tuned on mujoco"):
         tune.run(config.override(cfg, backend="mjx"), tmp_path / "run", resume=True)
     result = tune.run(cfg, tmp_path / "run", resume=True)
     assert result["backend"] == "mujoco" and result["backend_why"] == "the run was started on it"

@@ -364,10 +364,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
-    from exojax import cli, tune  # noqa: PLC0415
+    from exojax import cli, run_dir  # noqa: PLC0415
     from exojax.experiments import render as rd  # noqa: PLC0415
 
-    return (*cli.user_errors(), tune.RunError, rd.RenderError)
+    return (*cli.user_errors(), run_dir.RunError, rd.RenderError)
 
 
 if __name__ == "__main__":
