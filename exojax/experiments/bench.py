@@ -74,6 +74,8 @@ def bench_mjx(task, batches, repeats, unroll=1, save=lambda rows: None) -> list[
                 "step_latency_us": wall / task.steps * 1e6,
                 "unroll": unroll,
                 "finite_fraction": float(np.isfinite(np.asarray(itae)).all(axis=1).mean()),
+                # To see that a speed variant (solver options, say) kept the answers.
+                "itae_median": np.median(np.asarray(itae), axis=0).tolist(),
             }
         )
         save(rows)
@@ -168,6 +170,13 @@ def main(argv=None) -> int:
     p.add_argument("--unroll", type=int, default=1, help="physics steps per compiled loop trip")
     p.add_argument("--tune-backends", nargs="*", default=["mjx", "mujoco"])
     p.add_argument("--tune-config", type=pathlib.Path, default=PAPER)
+    p.add_argument(
+        "--option",
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="MuJoCo model options for a speed variant (e.g. iterations=2 ls_iterations=4)",
+    )
     args = p.parse_args(argv)
     if any(n < 1 for n in [*args.batches, *args.cpu_batches]) or args.repeats < 1:
         print("bench: error: batch sizes and --repeats must be at least 1", file=sys.stderr)
@@ -177,6 +186,8 @@ def main(argv=None) -> int:
     if args.steps:
         config = cfg.override(config, steps=args.steps)
     task = cfg.build_task(config)
+    for name, value in (o.split("=", 1) for o in args.option):
+        setattr(task.mj_model.opt, name, type(getattr(task.mj_model.opt, name))(value))
     result = {
         "card": "none",
         "date": datetime.date.today().isoformat(),
@@ -188,6 +199,7 @@ def main(argv=None) -> int:
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
         },
         "steps": task.steps,
+        "model_options": args.option,
         "rows": [],
     }
     rows: list[dict] = []
