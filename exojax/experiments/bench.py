@@ -230,8 +230,11 @@ def main(argv=None) -> int:
             entry, result["host"]["cpu_count"], limit=65536
         )
         save()
+        batch = result["crossover_batch"]
         print(
-            f"crossover: MJX runs more steps/s than the C engine above {result['crossover_batch']}"
+            f"crossover: MJX runs more steps/s than the C engine from {batch} simulations"
+            if batch < 65536
+            else "crossover: the C engine runs more steps/s at every batch up to 65536"
         )
     if rows:
         plot(rows, args.out / "throughput.png", f"{result['card']}, {task.steps} steps, contact on")
