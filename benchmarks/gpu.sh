@@ -47,19 +47,19 @@ baseline)
   ;;
 variants)
   # Each variant beside a baseline taken in the same call, at the paper's batch and a large one.
-  section base 120 $bench --out /tmp/v0 --batches 31 4096 --cpu-batches --repeats 3 --no-tune
+  cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+  v="--batches 31 4096 --cpu-batches --repeats 3 --no-tune"
+  section base 110 $bench --out /tmp/v0 $v
   cp /tmp/v0/results.json "$out/v_base.json"
-  section unroll4 150 $bench --out /tmp/v1 --batches 31 4096 --cpu-batches --repeats 3 \
-    --no-tune --unroll 4
-  cp /tmp/v1/results.json "$out/v_unroll4.json"
-  section cmdbuf 120 env \
-    XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
-    $bench --out /tmp/v2 --batches 31 4096 --cpu-batches --repeats 3 --no-tune
-  cp /tmp/v2/results.json "$out/v_cmdbuf.json"
-  section tune_cmdbuf 170 env \
-    XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL \
-    $bench --out /tmp/v3 --batches --cpu-batches --tune-backends mjx
-  cp /tmp/v3/results.json "$out/v_tune_cmdbuf.json"
+  section cmdbuf 110 env XLA_FLAGS=$cmdbuf $bench --out /tmp/v1 $v
+  cp /tmp/v1/results.json "$out/v_cmdbuf.json"
+  section solver 110 $bench --out /tmp/v2 $v --option iterations=2 ls_iterations=4
+  cp /tmp/v2/results.json "$out/v_solver.json"
+  section unroll4 120 $bench --out /tmp/v3 $v --unroll 4
+  cp /tmp/v3/results.json "$out/v_unroll4.json"
+  section tune_cmdbuf 130 env XLA_FLAGS=$cmdbuf $bench --out /tmp/v4 --batches --cpu-batches \
+    --tune-backends mjx
+  cp /tmp/v4/results.json "$out/v_tune_cmdbuf.json"
   ;;
 *)
   echo "unknown stage: $stage" >&2
