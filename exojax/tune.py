@@ -207,26 +207,39 @@ def run(
         earlier = history["elapsed_s"][-1] if history.get("elapsed_s") else 0.0
         iteration, score = make_iteration(task, config, backend)
         total = swarm_config.iterations
+        last = total if stop_after is None else min(total, start + stop_after)
+
+        def launch(k, state, key):
+            # The bests fed to iteration k (on the device, not waited for) and its outputs.
+            return (state.global_position, iteration(state, key)) if k < last else None
+
+        tick = time.perf_counter()
+        pending = launch(start, state, key)
         for k in range(start, total):
-            if stop_after is not None and k - start >= stop_after:
+            if pending is None:  # stop_after: end as if killed here
                 return {}
-            tick = time.perf_counter()
-            w, c1, c2 = (float(f(k)) for f in (w_of, c1_of, c2_of))
-            bests_before = best_gains(state, mode)
-            state, key, itae = iteration(state, key)
-            together = np.asarray(itae[-1], np.float64)
+            positions_before, (state, key, itae) = pending
+            # Iteration k+1 is queued on the device before iteration k's results are read back
+            # and checkpointed: MJX dispatches asynchronously, so this host work overlaps the
+            # device's next rollout instead of stalling it (the C engine just runs it first).
+            pending = launch(k + 1, state, key)
+            together = np.asarray(itae[-1], np.float64)  # waits for iteration k
             if together.sum() < combined["itae"].sum():
-                combined = {"gains": bests_before.astype(np.float32), "itae": together}
+                bests_before = np.asarray(swarm.best_set(positions_before, mode), np.float32)
+                combined = {"gains": bests_before, "itae": together}
             history["combined"].append(float(combined["itae"].sum()))
             best = dict(zip(names, map(float, np.asarray(state.global_fitness)), strict=True))
             for n in names:
                 history["best"][n].append(best[n])
+            w, c1, c2 = (float(f(k)) for f in (w_of, c1_of, c2_of))
             history["w"].append(w)
             history["c1"].append(c1)
             history["c2"].append(c2)
-            seconds = time.perf_counter() - tick
+            # Wall time between iterations' completions: what an iteration costs the run.
+            now = time.perf_counter()
+            seconds, tick = now - tick, now
             history["iteration_s"].append(seconds)
-            history["elapsed_s"].append(earlier + time.perf_counter() - started)
+            history["elapsed_s"].append(earlier + now - started)
             checkpoints.save(k, snapshot(), history)
             if progress is not None:  # (k, K, best per swarm, seconds this iteration)
                 progress(k + 1, total, best, seconds)
