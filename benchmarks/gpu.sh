@@ -3,13 +3,14 @@
 #
 #   bash benchmarks/gpu.sh baseline   # throughput at 30..16384 on both engines, parity, tunes
 #   bash benchmarks/gpu.sh variants   # the speed changes, each beside the baseline it changes
+#   bash benchmarks/gpu.sh precision  # full-float32 dots: parity, and speed beside XLA's default
 #
 # Meant for a fresh GPU machine whose Python has JAX for CUDA but no MuJoCo: wheels for Python
 # 3.12 in .whl/ (fetched by the shared gpu-wheels script) are installed to /tmp/site first.
 # Every section has its own time limit, so a slow one costs only itself; figures land in
 # $OUT (or runs/gpu when OUT is unset) as each section ends.
 set -u
-stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants}
+stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants|precision}
 out=${OUT:-runs/gpu}
 mkdir -p "$out"
 if [ -d .whl ]; then
@@ -60,6 +61,25 @@ variants)
   section tune_cmdbuf 130 env XLA_FLAGS=$cmdbuf $bench --out /tmp/v4 --batches --cpu-batches \
     --tune-backends mjx
   cp /tmp/v4/results.json "$out/v_tune_cmdbuf.json"
+  ;;
+precision)
+  # The parity fix and the two cheapest speed changes at the paper's batch and a large one, each
+  # beside a baseline in this call (one repeat each: the budget of one short lease).
+  cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+  v="--batches 31 4096 --cpu-batches --repeats 1 --no-tune"
+  section parity 50 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
+    --out "$out/parity_highest.json"
+  section highest 70 $bench --out /tmp/p0 $v
+  cp /tmp/p0/results.json "$out/p_highest.json"
+  section default 70 $bench --out /tmp/p1 $v --precision default
+  cp /tmp/p1/results.json "$out/p_default.json"
+  section cmdbuf 70 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
+  cp /tmp/p2/results.json "$out/p_cmdbuf.json"
+  section solver 70 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
+  cp /tmp/p3/results.json "$out/p_solver.json"
+  section cmdbuf_solver 70 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p4 $v \
+    --option iterations=2 ls_iterations=4
+  cp /tmp/p4/results.json "$out/p_cmdbuf_solver.json"
   ;;
 *)
   echo "unknown stage: $stage" >&2

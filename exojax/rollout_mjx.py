@@ -46,17 +46,31 @@ def put(task: Task) -> Device:
     )
 
 
-def make_rollout(task: Task, record: bool = False, unroll: int = 1):
+# Dot products in full float32. Left to XLA, a GPU may run float32 dots at reduced precision
+# (TF32 on the tensor cores): on an H200, ITAE then differed from the C engine's by 1e-5 to 3e-5
+# per rollout instead of the CPU's 1e-6, and a contact knife-edge by 8e-3 (benchmarks/RESULTS.md).
+MATMUL_PRECISION = "highest"
+
+
+def make_rollout(
+    task: Task, record: bool = False, unroll: int = 1, precision: str = MATMUL_PRECISION
+):
     """A pure `rollout(device, gains (3, 3)) -> ITAE (3,)` (and traces when `record`).
 
     `unroll` physics steps share one iteration of the compiled loop (fewer loop trips and
-    kernel launches on a GPU, a larger program to compile).
+    kernel launches on a GPU, a larger program to compile). `precision` is JAX's matmul
+    precision while tracing (`jax.default_matmul_precision`); "default" leaves it to XLA.
     """
     qpos_adr = np.asarray(task.adr.qpos)
     act_adr = np.asarray(task.adr.actuator)
     dt, control = task.dt, task.control
 
     def rollout(device: Device, gains):
+        # Precision is fixed when the dots are traced, so the context covers the whole trace.
+        with jax.default_matmul_precision(precision):
+            return _rollout(device, gains)
+
+    def _rollout(device: Device, gains):
         per_act = pid.per_actuator(jnp.asarray(gains), jnp)
 
         def body(carry, xs):
@@ -96,9 +110,10 @@ def make_rollout(task: Task, record: bool = False, unroll: int = 1):
     return rollout
 
 
-def make_evaluate(task: Task, unroll: int = 1):
+def make_evaluate(task: Task, unroll: int = 1, precision: str = MATMUL_PRECISION):
     """`evaluate(device, gains (P, 3, 3)) -> ITAE (P, 3)`, jitted and vmapped over particles."""
-    return jax.jit(jax.vmap(make_rollout(task, unroll=unroll), in_axes=(None, 0)))
+    rollout = make_rollout(task, unroll=unroll, precision=precision)
+    return jax.jit(jax.vmap(rollout, in_axes=(None, 0)))
 
 
 def evaluate(task: Task, gains, device: Device | None = None) -> np.ndarray:

@@ -202,3 +202,24 @@ def test_solver_setting_agrees_with_a_tight_one():
     default, tight = results
     assert np.isfinite(default).all()
     np.testing.assert_allclose(default, tight, rtol=1e-2)
+
+
+def test_mjx_rollout_traces_its_dot_products_in_full_float32():
+    """Every dot product of the MJX rollout is traced at HIGHEST precision, so that a GPU does
+    not run them in TF32 (an H200 otherwise missed the C engine by up to 3e-5, a knife-edge by
+    8e-3); "default" is left to XLA."""
+    import re
+
+    import jax
+    import jax.numpy as jnp
+
+    short = task.make_task(model.load_model(), steps=3)
+    device = rollout_mjx.put(short)
+    for asked, traced in (("highest", "HIGHEST"), ("default", "DEFAULT")):
+        jaxpr = str(
+            jax.make_jaxpr(rollout_mjx.make_rollout(short, precision=asked))(
+                device, jnp.ones((3, 3))
+            )
+        )
+        found = set(re.findall(r"precision=\(Precision\.(\w+)", jaxpr))
+        assert found == {traced}, (asked, found)

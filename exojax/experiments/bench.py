@@ -46,14 +46,16 @@ def _median_time(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def bench_mjx(task, batches, repeats, unroll=1, save=lambda rows: None) -> list[dict]:
+def bench_mjx(
+    task, batches, repeats, unroll=1, precision="highest", save=lambda rows: None
+) -> list[dict]:
     import jax  # noqa: PLC0415
     import jax.numpy as jnp  # noqa: PLC0415
 
     from exojax import rollout_mjx  # noqa: PLC0415
 
     device = rollout_mjx.put(task)
-    evaluate = rollout_mjx.make_evaluate(task, unroll=unroll)
+    evaluate = rollout_mjx.make_evaluate(task, unroll=unroll, precision=precision)
     dev = jax.devices()[0]
     rows = []
     for n in batches:
@@ -73,6 +75,7 @@ def bench_mjx(task, batches, repeats, unroll=1, save=lambda rows: None) -> list[
                 "steps_per_s": n * task.steps / wall,
                 "step_latency_us": wall / task.steps * 1e6,
                 "unroll": unroll,
+                "matmul_precision": precision,
                 "finite_fraction": float(np.isfinite(np.asarray(itae)).all(axis=1).mean()),
                 # To see that a speed variant (solver options, say) kept the answers.
                 "itae_median": np.median(np.asarray(itae), axis=0).tolist(),
@@ -168,6 +171,12 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--no-tune", action="store_true")
     p.add_argument("--unroll", type=int, default=1, help="physics steps per compiled loop trip")
+    p.add_argument(
+        "--precision",
+        default="highest",
+        choices=("highest", "high", "default", "tensorfloat32", "float32", "bfloat16"),
+        help="MJX's matmul precision (default: highest, exojax's own)",
+    )
     p.add_argument("--tune-backends", nargs="*", default=["mjx", "mujoco"])
     p.add_argument("--tune-config", type=pathlib.Path, default=PAPER)
     p.add_argument(
@@ -212,7 +221,7 @@ def main(argv=None) -> int:
         (args.out / "results.json").write_text(json.dumps(result, indent=2) + "\n")
 
     if args.batches:
-        rows += bench_mjx(task, args.batches, args.repeats, args.unroll, save)
+        rows += bench_mjx(task, args.batches, args.repeats, args.unroll, args.precision, save)
     rows += bench_mujoco(task, args.cpu_batches, args.repeats, save)
     save()
     if not args.no_tune:
