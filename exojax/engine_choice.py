@@ -5,9 +5,10 @@ condensed per accelerator into `exojax/throughput.json` by `condense`:
 
 - MJX: steps per second at each measured batch size, read at the batch at hand by log-log
   interpolation (clamped at the ends), and the compile time of its first call, paid once.
-- The C engine: `mujoco.batch` gives each thread whole simulations, so B simulations on n
-  threads take ceil(B / n) rounds of one simulation at one thread's rate. That rate is fitted
-  to the same run's C-engine rows (the host of the measured accelerator).
+- The C engine: `mujoco.batch` gives each thread whole simulations, so a physics step of B
+  simulations on n threads takes ceil(B / n) rounds of one thread's step, plus a fixed cost per
+  step (the PID law in NumPy between steps, the threads' hand-over). Both are fitted to the same
+  run's C-engine rows (the host of the measured accelerator).
 
 Pure: the table comes in as a dict, the answer goes out with the reason and both predictions.
 """
@@ -31,21 +32,42 @@ def condense(results: dict) -> dict:
     if not mjx or not cpu:
         raise ValueError("the results hold no MJX rows or no C-engine rows")
     threads = int(results["host"]["cpu_count"])
-    # Rate of one thread, fitted over the C-engine rows by the rounds model (least squares
-    # through the origin of wall per step against rounds).
+    # Seconds per physics step = overhead + rounds x seconds per round, fitted in relative error
+    # (weights 1 / w^2, so small batches count as much as large ones); through the origin where
+    # a single row leaves the overhead undetermined.
     rounds = [math.ceil(r["batch"] / threads) for r in cpu]
     per_step = [r["wall_s"] / r["steps"] for r in cpu]
-    seconds_per_round_step = sum(k * w for k, w in zip(rounds, per_step, strict=True)) / sum(
-        k * k for k in rounds
-    )
+    weights = [1.0 / w**2 for w in per_step]
+    total = sum(weights)
+    mean_k = sum(c * k for c, k in zip(weights, rounds, strict=True)) / total
+    mean_w = sum(c * w for c, w in zip(weights, per_step, strict=True)) / total
+    spread = sum(c * (k - mean_k) ** 2 for c, k in zip(weights, rounds, strict=True))
+    if spread > 0:
+        per_round = (
+            sum(
+                c * (k - mean_k) * (w - mean_w)
+                for c, k, w in zip(weights, rounds, per_step, strict=True)
+            )
+            / spread
+        )
+        overhead = max(0.0, mean_w - per_round * mean_k)
+    else:
+        per_round, overhead = mean_w / mean_k, 0.0
     return {
         "date": results["date"],
         "command": results["command"],
         "mjx": [[r["batch"], r["steps_per_s"]] for r in mjx],
         "mjx_compile_s": max(r["first_call_s"] - r["wall_s"] for r in mjx),
-        "mujoco_thread_steps_per_s": 1.0 / seconds_per_round_step,
+        "mujoco_thread_steps_per_s": 1.0 / per_round,
+        "mujoco_step_overhead_s": overhead,
         "threads": threads,
     }
+
+
+def mujoco_seconds_per_step(entry: dict, batch: int, threads: int) -> float:
+    """One physics step of `batch` simulations on `threads` threads of the C engine."""
+    rounds = math.ceil(batch / threads)
+    return entry["mujoco_step_overhead_s"] + rounds / entry["mujoco_thread_steps_per_s"]
 
 
 def mjx_steps_per_s(points: list, batch: int) -> float:
@@ -66,7 +88,7 @@ def mjx_steps_per_s(points: list, batch: int) -> float:
 def predict(entry: dict, batch: int, steps: int, calls: int, threads: int) -> dict:
     """Predicted wall seconds of `calls` calls of `batch` rollouts of `steps` on each engine."""
     mjx_call = batch * steps / mjx_steps_per_s(entry["mjx"], batch)
-    mujoco_call = math.ceil(batch / threads) * steps / entry["mujoco_thread_steps_per_s"]
+    mujoco_call = steps * mujoco_seconds_per_step(entry, batch, threads)
     return {"mjx": entry["mjx_compile_s"] + calls * mjx_call, "mujoco": calls * mujoco_call}
 
 
@@ -107,7 +129,7 @@ def crossover(entry: dict, threads: int, limit: int = 1 << 16) -> int:
     """The smallest batch above which MJX runs more steps per second than the C engine on
     `threads` threads, compile excluded (`limit` where it never does up to there)."""
     for batch in range(1, limit):
-        cpu = batch / math.ceil(batch / threads) * entry["mujoco_thread_steps_per_s"]
+        cpu = batch / mujoco_seconds_per_step(entry, batch, threads)
         if mjx_steps_per_s(entry["mjx"], batch) > cpu:
             return batch
     return limit

@@ -11,11 +11,13 @@ from exojax import engine_choice as ec
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # A made-up accelerator: MJX latency-bound at 1 ms a step up to 1024 simulations, then flat at
-# 2e6 steps/s; a C-engine thread runs 1e5 steps/s; 16 threads; 20 s compile.
+# 2e6 steps/s; a C-engine thread runs 1e5 steps/s, no fixed cost per step; 16 threads; 20 s
+# compile.
 ENTRY = {
     "mjx": [[32, 32_000.0], [1024, 1_024_000.0], [4096, 2_000_000.0], [16384, 2_000_000.0]],
     "mjx_compile_s": 20.0,
     "mujoco_thread_steps_per_s": 1e5,
+    "mujoco_step_overhead_s": 0.0,
     "threads": 16,
 }
 
@@ -34,6 +36,9 @@ def test_prediction_counts_rounds_of_threads_and_one_compile():
     p = ec.predict(ENTRY, batch=31, steps=4000, calls=150, threads=16)
     # 31 simulations on 16 threads: 2 rounds of 4000 steps at 1e5 steps/s, 150 times.
     assert p["mujoco"] == pytest.approx(150 * 2 * 4000 / 1e5)
+    # A fixed 50 us a step (NumPy's PID law, the threads' hand-over) adds 0.2 s a call.
+    slow = ec.predict(dict(ENTRY, mujoco_step_overhead_s=5e-5), 31, 4000, 150, 16)
+    assert slow["mujoco"] == pytest.approx(p["mujoco"] + 150 * 4000 * 5e-5)
     # MJX at 31 (below 32): 1 ms a step, so 4 s a call, plus the compile once.
     assert p["mjx"] == pytest.approx(20.0 + 150 * 4.0)
 
@@ -76,14 +81,14 @@ def _results(rows, cpu_count=16):
     return {"date": "d", "command": "c", "host": {"cpu_count": cpu_count}, "rows": rows}
 
 
-def test_condense_recovers_the_thread_rate_of_the_rounds_model():
-    rate, threads, steps = 9e4, 16, 4000
+def test_condense_recovers_the_thread_rate_and_the_step_overhead():
+    rate, overhead, threads, steps = 9e4, 7e-5, 16, 4000
     cpu = [
         {
             "backend": "mujoco",
             "batch": n,
             "steps": steps,
-            "wall_s": math.ceil(n / threads) * steps / rate,
+            "wall_s": steps * (overhead + math.ceil(n / threads) / rate),
         }
         for n in (30, 91, 256, 4096)
     ]
@@ -100,8 +105,12 @@ def test_condense_recovers_the_thread_rate_of_the_rounds_model():
     ]
     entry = ec.condense(_results(cpu + mjx))
     assert entry["mujoco_thread_steps_per_s"] == pytest.approx(rate)
+    assert entry["mujoco_step_overhead_s"] == pytest.approx(overhead)
     assert entry["mjx"] == [[30, 3e4], [256, 2.56e5]]
     assert entry["mjx_compile_s"] == pytest.approx(30.0)
+    # One C-engine row cannot separate the two: all of it is taken as the rounds' rate.
+    one = ec.condense(_results(cpu[-1:] + mjx))
+    assert one["mujoco_step_overhead_s"] == 0.0
     with pytest.raises(ValueError, match="no MJX rows"):
         ec.condense(_results(cpu))
 

@@ -178,6 +178,7 @@ def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
         "mjx": [[30, 10.0], [4096, 1000.0]],
         "mjx_compile_s": 1.0,
         "mujoco_thread_steps_per_s": 1e5,
+        "mujoco_step_overhead_s": 1e-5,
         "threads": 2,
     }
     monkeypatch.setattr(tune, "accelerator_present", lambda: True)
