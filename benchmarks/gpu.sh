@@ -67,19 +67,16 @@ precision)
   # beside a baseline in this call (one repeat each: the budget of one short lease).
   cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 4096 --cpu-batches --repeats 1 --no-tune"
-  section parity 50 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
+  section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
-  section highest 70 $bench --out /tmp/p0 $v
+  section highest 60 $bench --out /tmp/p0 $v
   cp /tmp/p0/results.json "$out/p_highest.json"
-  section default 70 $bench --out /tmp/p1 $v --precision default
+  section default 60 $bench --out /tmp/p1 $v --precision default
   cp /tmp/p1/results.json "$out/p_default.json"
-  section cmdbuf 70 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
+  section cmdbuf 60 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
   cp /tmp/p2/results.json "$out/p_cmdbuf.json"
-  section solver 70 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
+  section solver 60 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
   cp /tmp/p3/results.json "$out/p_solver.json"
-  section cmdbuf_solver 70 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p4 $v \
-    --option iterations=2 ls_iterations=4
-  cp /tmp/p4/results.json "$out/p_cmdbuf_solver.json"
   ;;
 *)
   echo "unknown stage: $stage" >&2
