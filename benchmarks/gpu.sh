@@ -63,19 +63,19 @@ variants)
   cp /tmp/v4/results.json "$out/v_tune_cmdbuf.json"
   ;;
 precision)
-  # The parity fix and the two cheapest speed changes at the paper's batch and a large one, each
-  # beside a baseline in this call (one repeat each: the budget of one short lease).
+  # The parity fix and the two cheapest speed changes at the paper's batch, each beside a
+  # baseline in this call (one repeat each: what a short lease allows).
   cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
-  v="--batches 31 4096 --cpu-batches --repeats 1 --no-tune"
+  v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
-  section highest 60 $bench --out /tmp/p0 $v
+  section highest 45 $bench --out /tmp/p0 $v
   cp /tmp/p0/results.json "$out/p_highest.json"
-  section default 60 $bench --out /tmp/p1 $v --precision default
+  section default 45 $bench --out /tmp/p1 $v --precision default
   cp /tmp/p1/results.json "$out/p_default.json"
-  section cmdbuf 60 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
+  section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
   cp /tmp/p2/results.json "$out/p_cmdbuf.json"
-  section solver 60 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
+  section solver 45 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
   cp /tmp/p3/results.json "$out/p_solver.json"
   ;;
 *)
