@@ -71,12 +71,14 @@ precision)
     --out "$out/parity_highest.json"
   section highest 45 $bench --out /tmp/p0 $v
   cp /tmp/p0/results.json "$out/p_highest.json"
-  section default 45 $bench --out /tmp/p1 $v --precision default
-  cp /tmp/p1/results.json "$out/p_default.json"
   section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
   cp /tmp/p2/results.json "$out/p_cmdbuf.json"
-  section solver 45 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
-  cp /tmp/p3/results.json "$out/p_solver.json"
+  if [ "${ALL:-0}" = 1 ]; then  # the rest, where the lease allows
+    section default 45 $bench --out /tmp/p1 $v --precision default
+    cp /tmp/p1/results.json "$out/p_default.json"
+    section solver 45 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
+    cp /tmp/p3/results.json "$out/p_solver.json"
+  fi
   ;;
 *)
   echo "unknown stage: $stage" >&2
