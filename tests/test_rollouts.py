@@ -205,9 +205,9 @@ def test_solver_setting_agrees_with_a_tight_one():
 
 
 def test_mjx_rollout_traces_its_dot_products_in_full_float32():
-    """Every dot product of the MJX rollout is traced at HIGHEST precision, so that a GPU does
-    not run them in TF32 (an H200 otherwise missed the C engine by up to 3e-5, a knife-edge by
-    8e-3); "default" is left to XLA."""
+    """Every dot product of the MJX rollout is traced at HIGHEST precision, so that a GPU may
+    not run them in TF32 (at XLA's default an H200 missed the C engine by up to 3e-5, a
+    knife-edge by 8e-3); "default" leaves the choice to XLA."""
     import re
 
     import jax
