@@ -1,7 +1,8 @@
 """Throughput benchmark: MJX against the C engine on the same machine, and the paper-sized tune.
 
     python -m exojax.experiments.bench --out DIR [--batches 30 256 1024 4096 16384]
-        [--cpu-batches 30 4096] [--steps 4000] [--repeats 3] [--no-tune]
+        [--cpu-batches 30 4096] [--steps 4000] [--repeats 3] [--no-tune] [--unroll U]
+        [--precision highest|default|...] [--option NAME=VALUE ...] [--tune-backends mjx mujoco]
 
 Physics steps per second count every particle. MJX figures are taken after a warm-up call, whose
 time (compile included) is reported apart; each figure is the median of `--repeats` calls.
@@ -10,7 +11,6 @@ Writes DIR/results.json and DIR/throughput.png.
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import os
@@ -25,6 +25,7 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax import engine_choice, rollout_mujoco
+from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
 
 PAPER = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "paper.toml"
 
@@ -111,11 +112,10 @@ def bench_mujoco(task, batches, repeats, save=lambda rows: None) -> list[dict]:
     return rows
 
 
-def bench_tune(backends, out: pathlib.Path, config_path, save=lambda walls: None) -> dict:
+def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> dict:
     """Wall time of the paper-sized tune (Z-N + 150 iterations x 30 particles x 3 joints)."""
     from exojax import tune  # noqa: PLC0415
 
-    config = cfg.load(config_path)
     walls = {}
     for backend in backends:
         run_dir = out / f"tune_{backend}"
@@ -162,22 +162,44 @@ def plot(rows, path: pathlib.Path, title: str) -> None:
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m exojax.experiments.bench")
+GPU_BATCHES = [30, 256, 1024, 4096, 16384]
+CPU_ONLY_BATCHES = [30, 256]  # MJX on a CPU: 16384 simulations would take hours
+
+
+def parser() -> OneLineParser:
+    p = OneLineParser(prog="python -m exojax.experiments.bench", description=__doc__.split("\n")[0])
     p.add_argument("--out", type=pathlib.Path, required=True)
-    p.add_argument("--batches", type=int, nargs="*", default=[30, 256, 1024, 4096, 16384])
-    p.add_argument("--cpu-batches", type=int, nargs="*", default=[30, 4096])
-    p.add_argument("--steps", type=int, default=0, help="horizon; 0 = the paper's (4000)")
-    p.add_argument("--repeats", type=int, default=3)
+    size = positive_int("a batch size")
+    p.add_argument(
+        "--batches",
+        type=size,
+        nargs="*",
+        help=f"MJX batch sizes (default {GPU_BATCHES}; {CPU_ONLY_BATCHES} without an accelerator)",
+    )
+    p.add_argument("--cpu-batches", type=size, nargs="*", default=[30, 4096])
+    p.add_argument(
+        "--steps", type=int_at_least("--steps", 0), default=0, help="0 = the paper's (4000)"
+    )
+    p.add_argument("--repeats", type=positive_int("--repeats"), default=3)
     p.add_argument("--no-tune", action="store_true")
-    p.add_argument("--unroll", type=int, default=1, help="physics steps per compiled loop trip")
+    p.add_argument(
+        "--unroll",
+        type=positive_int("--unroll"),
+        default=1,
+        help="physics steps per compiled loop trip",
+    )
     p.add_argument(
         "--precision",
         default="highest",
         choices=("highest", "high", "default", "tensorfloat32", "float32", "bfloat16"),
         help="MJX's matmul precision (default: highest, exojax's own)",
     )
-    p.add_argument("--tune-backends", nargs="*", default=["mjx", "mujoco"])
+    p.add_argument(
+        "--tune-backends",
+        nargs="*",
+        choices=("mjx", "mujoco"),
+        help="default: both where JAX sees an accelerator, else mujoco",
+    )
     p.add_argument("--tune-config", type=pathlib.Path, default=PAPER)
     p.add_argument(
         "--option",
@@ -186,17 +208,52 @@ def main(argv=None) -> int:
         metavar="NAME=VALUE",
         help="MuJoCo model options for a speed variant (e.g. iterations=2 ls_iterations=4)",
     )
-    args = p.parse_args(argv)
-    if any(n < 1 for n in [*args.batches, *args.cpu_batches]) or args.repeats < 1:
-        print("bench: error: batch sizes and --repeats must be at least 1", file=sys.stderr)
+    return p
+
+
+def set_options(opt, options: list[str]) -> None:
+    """`NAME=VALUE` pairs onto `mj_model.opt`, each checked, one line for a bad one."""
+    for option in options:
+        name, sep, value = option.partition("=")
+        if not sep or name.startswith("_") or not hasattr(opt, name):
+            raise UsageError(f"--option {option!r} is not NAME=VALUE of a MuJoCo option")
+        kind = type(getattr(opt, name))
+        try:
+            setattr(opt, name, kind(value))
+        except (TypeError, ValueError):
+            raise UsageError(
+                f"--option {name} must be of type {kind.__name__}, got {value!r}"
+            ) from None
+
+
+def main(argv=None) -> int:
+    try:
+        return _main(argv)
+    except (UsageError, cfg.ConfigError) as err:
+        print(f"exojax bench: error: {err}", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
+
+
+def _main(argv) -> int:
+    args = parser().parse_args(argv)
+    if args.batches is None or args.tune_backends is None:
+        import jax  # noqa: PLC0415
+
+        accelerator = jax.default_backend() != "cpu"
+        if args.batches is None:
+            args.batches = GPU_BATCHES if accelerator else CPU_ONLY_BATCHES
+        if args.tune_backends is None:
+            args.tune_backends = ["mjx", "mujoco"] if accelerator else ["mujoco"]
+    tune_config = None if args.no_tune else cfg.load(args.tune_config)  # a bad file fails first
     config = cfg.default_config()
     if args.steps:
         config = cfg.override(config, steps=args.steps)
     task = cfg.build_task(config)
-    for name, value in (o.split("=", 1) for o in args.option):
-        setattr(task.mj_model.opt, name, type(getattr(task.mj_model.opt, name))(value))
+    set_options(task.mj_model.opt, args.option)
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"cannot write to --out {args.out}: {err.strerror}") from None
     result = {
         "card": "none",
         "date": datetime.date.today().isoformat(),
@@ -231,7 +288,7 @@ def main(argv=None) -> int:
             result["tune_wall_s"] = {b: v["wall_s"] for b, v in walls.items()}
             save()
 
-        bench_tune(args.tune_backends, args.out, args.tune_config, save_tune)
+        bench_tune(args.tune_backends, args.out, tune_config, save_tune)
     if {r["backend"] for r in rows} == {"mjx", "mujoco"}:
         entry = engine_choice.condense(result)
         # Steady state (compile excluded), on this machine's cores.
