@@ -42,7 +42,8 @@ compare: $(STAMP) render-deps
 	PYTHONUNBUFFERED=1 $(BIN)/python -m exojax.experiments.compare --config experiments/paper.toml \
 	  --out runs/compare --seeds $(COMPARE_SEEDS) --render $(COMPARE_FLAGS)
 
-# MJX against the C engine at several batch sizes, and the paper-sized tune on each backend:
+# MJX against the C engine at several batch sizes, and the paper-sized tune on each backend (on a
+# machine without an accelerator: MJX at 30 and 256 only, the tune on the C engine only):
 # runs/bench/results.json and throughput.png (GPU figures are kept in benchmarks/).
 bench: $(STAMP)
 	PYTHONUNBUFFERED=1 $(BIN)/python -m exojax.experiments.bench --out runs/bench $(BENCH_FLAGS)
