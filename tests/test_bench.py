@@ -44,3 +44,17 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, extra, needle):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("exojax bench: error:") and needle in err[0], err
     assert not (tmp_path / "b" / "results.json").exists()
+
+
+def test_parity_command_writes_its_figures_and_refuses_bad_sizes(tmp_path, capsys):
+    from exojax.experiments import parity
+
+    out = tmp_path / "parity.json"
+    assert parity.main(["--steps", "20", "--particles", "2", "--out", str(out)]) == 0
+    report = json.loads(out.read_text())
+    assert report["steps"] == 20 and len(report["itae_mjx"]) == 2
+    assert report["max_relative_itae_difference"] < 1e-3
+    capsys.readouterr()
+    assert parity.main(["--particles", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--particles" in err[0], err

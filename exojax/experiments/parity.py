@@ -8,7 +8,6 @@ relative ITAE difference and writes the figures as JSON when --out is given.
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
@@ -17,19 +16,21 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax import rollout_mujoco
+from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
 from exojax.experiments.bench import particle_gains
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m exojax.experiments.parity")
-    p.add_argument("--steps", type=int, default=1000, help="physics steps (1000 = one cycle)")
-    p.add_argument("--particles", type=int, default=8)
+    p = OneLineParser(prog="python -m exojax.experiments.parity")
+    p.add_argument(
+        "--steps", type=int_at_least("--steps", 2), default=1000, help="1000 = one gait cycle"
+    )
+    p.add_argument("--particles", type=positive_int("--particles"), default=8)
     p.add_argument("--out", type=pathlib.Path)
-    args = p.parse_args(argv)
-    if args.steps < 2 or args.particles < 1:
-        print(
-            "parity: error: --steps must be at least 2 and --particles at least 1", file=sys.stderr
-        )
+    try:
+        args = p.parse_args(argv)
+    except UsageError as err:
+        print(f"exojax parity: error: {err}", file=sys.stderr)
         return 2
     import jax  # noqa: PLC0415
 
