@@ -2,11 +2,16 @@
 # The GPU measurements behind benchmarks/results.json and RESULTS.md, one stage per call.
 #
 #   bash benchmarks/gpu.sh baseline   # throughput at 30..16384 on both engines, parity, tunes
-#   bash benchmarks/gpu.sh variants   # the speed changes, each beside the baseline it changes
-#   bash benchmarks/gpu.sh precision  # full-float32 dots: parity, and speed beside XLA's default
+#   bash benchmarks/gpu.sh precision  # parity at full float32; command buffers (ALL=1: also XLA's
+#                                     # default precision and fewer solver iterations), at 31
+#   bash benchmarks/gpu.sh variants   # unroll, and the MJX tune (30 iterations) with and without
+#                                     # command buffers
 #
-# Meant for a fresh GPU machine whose Python has JAX for CUDA but no MuJoCo: wheels for Python
-# 3.12 in .whl/ (fetched by the shared gpu-wheels script) are installed to /tmp/site first.
+# Meant for a fresh GPU machine whose Python 3.12 has JAX for CUDA but no MuJoCo: wheels in .whl/
+# are installed to /tmp/site first. To fetch them, on any machine:
+#   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
+#     --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
+#     -d .whl mujoco==3.17.0 mujoco-mjx==3.17.0 trimesh etils glfw pyopengl
 # Every section has its own time limit, so a slow one costs only itself; figures land in
 # $OUT (or runs/gpu when OUT is unset) as each section ends.
 set -u
@@ -47,24 +52,24 @@ baseline)
   cp /tmp/t0/results.json "$out/tune.json"
   ;;
 variants)
-  # Each variant beside a baseline taken in the same call, at the paper's batch and a large one.
+  # Unroll at the paper's batch beside its baseline, and the MJX tune, shortened to 30 of its
+  # 150 iterations so that it fits a call (Z-N, compile and steady iterations are recorded
+  # apart), with and without command buffers.
   cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
-  v="--batches 31 4096 --cpu-batches --repeats 3 --no-tune"
-  section base 110 $bench --out /tmp/v0 $v
+  v="--batches 31 --cpu-batches --repeats 1 --no-tune"
+  section base 45 $bench --out /tmp/v0 $v
   cp /tmp/v0/results.json "$out/v_base.json"
-  section cmdbuf 110 env XLA_FLAGS=$cmdbuf $bench --out /tmp/v1 $v
-  cp /tmp/v1/results.json "$out/v_cmdbuf.json"
-  section solver 110 $bench --out /tmp/v2 $v --option iterations=2 ls_iterations=4
-  cp /tmp/v2/results.json "$out/v_solver.json"
-  section unroll4 120 $bench --out /tmp/v3 $v --unroll 4
-  cp /tmp/v3/results.json "$out/v_unroll4.json"
-  section tune_cmdbuf 130 env XLA_FLAGS=$cmdbuf $bench --out /tmp/v4 --batches --cpu-batches \
-    --tune-backends mjx
-  cp /tmp/v4/results.json "$out/v_tune_cmdbuf.json"
+  section unroll4 60 $bench --out /tmp/v1 $v --unroll 4
+  cp /tmp/v1/results.json "$out/v_unroll4.json"
+  t="--batches --cpu-batches --tune-backends mjx --tune-iterations 30"
+  section tune_mjx 200 $bench --out /tmp/v2 $t
+  cp /tmp/v2/results.json "$out/v_tune_mjx.json"
+  section tune_mjx_cmdbuf 200 env XLA_FLAGS=$cmdbuf $bench --out /tmp/v3 $t
+  cp /tmp/v3/results.json "$out/v_tune_mjx_cmdbuf.json"
   ;;
 precision)
   # The parity fix and the two cheapest speed changes at the paper's batch, each beside a
-  # baseline in this call (one repeat each: what a short lease allows).
+  # baseline in this call (one repeat each, to keep the call short).
   cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
@@ -73,7 +78,7 @@ precision)
   cp /tmp/p0/results.json "$out/p_highest.json"
   section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
   cp /tmp/p2/results.json "$out/p_cmdbuf.json"
-  if [ "${ALL:-0}" = 1 ]; then  # the rest, where the lease allows
+  if [ "${ALL:-0}" = 1 ]; then  # the rest, where there is time
     section default 45 $bench --out /tmp/p1 $v --precision default
     cp /tmp/p1/results.json "$out/p_default.json"
     section solver 45 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4

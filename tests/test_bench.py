@@ -58,3 +58,17 @@ def test_parity_command_writes_its_figures_and_refuses_bad_sizes(tmp_path, capsy
     assert parity.main(["--particles", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--particles" in err[0], err
+
+
+def test_tune_timing_records_the_parts_of_a_shortened_tune(tmp_path):
+    """--tune-iterations times a tune shorter than its config's; the record splits Z-N and set-up,
+    the first (compiling) iteration and the steady ones."""
+    config = tmp_path / "tiny.toml"
+    config.write_text("[run]\nsteps = 20\n[swarm]\nparticles = 3\niterations = 50\n")
+    out = tmp_path / "bench"
+    argv = ["--out", str(out), "--batches", "--cpu-batches", "--tune-backends", "mujoco"]
+    assert bench.main([*argv, "--tune-config", str(config), "--tune-iterations", "3"]) == 0
+    tune = json.loads((out / "results.json").read_text())["tune"]["mujoco"]
+    assert tune["iterations"] == 3
+    assert tune["before_first_iteration_s"] > 0 and tune["iteration_median_s"] > 0
+    assert tune["wall_s"] >= tune["before_first_iteration_s"] + tune["first_iteration_s"]

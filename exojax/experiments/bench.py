@@ -124,11 +124,16 @@ def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> 
         total = time.perf_counter() - start
         history = json.loads((run_dir / "history.json").read_text())
         per = history["iteration_s"]
+        steady = statistics.median(per[1:] or per)
         walls[backend] = {
             "wall_s": total,
+            "iterations": len(per),
+            # Z-N and the set-up, before the first iteration starts.
+            "before_first_iteration_s": history["elapsed_s"][0] - per[0],
             # The first iteration carries the compile; the rest show the steady state.
             "first_iteration_s": per[0],
-            "wall_excluding_compile_s": total - per[0] + statistics.median(per[1:] or per),
+            "iteration_median_s": steady,
+            "wall_excluding_compile_s": total - per[0] + steady,
             "itae": result["itae"],
         }
         save(walls)
@@ -202,6 +207,11 @@ def parser() -> OneLineParser:
     )
     p.add_argument("--tune-config", type=pathlib.Path, default=PAPER)
     p.add_argument(
+        "--tune-iterations",
+        type=positive_int("--tune-iterations"),
+        help="fewer iterations than the config's, to time a tune too long to run whole",
+    )
+    p.add_argument(
         "--option",
         nargs="*",
         default=[],
@@ -245,6 +255,8 @@ def _main(argv) -> int:
         if args.tune_backends is None:
             args.tune_backends = ["mjx", "mujoco"] if accelerator else ["mujoco"]
     tune_config = None if args.no_tune else cfg.load(args.tune_config)  # a bad file fails first
+    if tune_config is not None and args.tune_iterations:
+        tune_config = cfg.override(tune_config, iterations=args.tune_iterations)
     config = cfg.default_config()
     if args.steps:
         config = cfg.override(config, steps=args.steps)
