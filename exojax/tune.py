@@ -213,16 +213,19 @@ def run(
             # The bests fed to iteration k (on the device, not waited for) and its outputs.
             return (state.global_position, iteration(state, key)) if k < last else None
 
+        # On MJX iteration k+1 is queued on the device before iteration k's results are read
+        # back and checkpointed: JAX dispatches asynchronously, so this host work overlaps the
+        # device's next rollout instead of stalling it. The C engine's iteration runs where it
+        # is called, so there it comes after the checkpoint (a kill loses no finished iteration).
+        ahead = backend == "mjx"
         tick = time.perf_counter()
         pending = launch(start, state, key)
         for k in range(start, total):
             if pending is None:  # stop_after: end as if killed here
                 return {}
             positions_before, (state, key, itae) = pending
-            # Iteration k+1 is queued on the device before iteration k's results are read back
-            # and checkpointed: MJX dispatches asynchronously, so this host work overlaps the
-            # device's next rollout instead of stalling it (the C engine just runs it first).
-            pending = launch(k + 1, state, key)
+            if ahead:
+                pending = launch(k + 1, state, key)
             together = np.asarray(itae[-1], np.float64)  # waits for iteration k
             if together.sum() < combined["itae"].sum():
                 bests_before = np.asarray(swarm.best_set(positions_before, mode), np.float32)
@@ -243,6 +246,8 @@ def run(
             checkpoints.save(k, snapshot(), history)
             if progress is not None:  # (k, K, best per swarm, seconds this iteration)
                 progress(k + 1, total, best, seconds)
+            if not ahead:
+                pending = launch(k + 1, state, key)
     finally:
         checkpoints.close()
 
