@@ -137,8 +137,8 @@ def compare(
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     # One engine for every run of the comparison, chosen once for the batch of one tune.
-    steps = cfg.build_task(config).steps
-    backend = tune.choose_backend(config, steps).backend
+    task = cfg.build_task(config)
+    backend = tune.choose_backend(config, task.steps).backend
     config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
@@ -153,12 +153,12 @@ def compare(
         )
         if stage.get("inputs") != json.loads(json.dumps(zn_inputs)):
             raise CompareError(
-                f"{out}/zn.json was found for another subject or [zn] settings: use --force"
+                f"{out}/zn.json was computed for another subject or [zn] settings: use --force"
             )
         zn_s = stage["wall_s"]
     else:
         _say("Z-N stage")
-        zn_result = zn.run_zn(cfg.build_task(config).mj_model, config.zn)
+        zn_result = zn.run_zn(task.mj_model, config.zn)
         zn_s = time.perf_counter() - tick
         (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
         (out / "zn_wall.json").write_text(
