@@ -33,26 +33,10 @@ def condense(results: dict) -> dict:
         raise ValueError("the results hold no MJX rows or no C-engine rows")
     threads = int(results["host"]["cpu_count"])
     # Seconds per physics step = overhead + rounds x seconds per round, fitted in relative error
-    # (weights 1 / w^2, so small batches count as much as large ones); through the origin where
-    # a single row leaves the overhead undetermined.
+    # (weights 1 / w^2, so small batches count as much as large ones).
     rounds = [math.ceil(r["batch"] / threads) for r in cpu]
     per_step = [r["wall_s"] / r["steps"] for r in cpu]
-    weights = [1.0 / w**2 for w in per_step]
-    total = sum(weights)
-    mean_k = sum(c * k for c, k in zip(weights, rounds, strict=True)) / total
-    mean_w = sum(c * w for c, w in zip(weights, per_step, strict=True)) / total
-    spread = sum(c * (k - mean_k) ** 2 for c, k in zip(weights, rounds, strict=True))
-    if spread > 0:
-        per_round = (
-            sum(
-                c * (k - mean_k) * (w - mean_w)
-                for c, k, w in zip(weights, rounds, per_step, strict=True)
-            )
-            / spread
-        )
-        overhead = max(0.0, mean_w - per_round * mean_k)
-    else:
-        per_round, overhead = mean_w / mean_k, 0.0
+    overhead, per_round = _line_fit(rounds, per_step, [1.0 / w**2 for w in per_step])
     return {
         "date": results["date"],
         "command": results["command"],
@@ -62,6 +46,21 @@ def condense(results: dict) -> dict:
         "mujoco_step_overhead_s": overhead,
         "threads": threads,
     }
+
+
+def _line_fit(x: list, y: list, weights: list) -> tuple[float, float]:
+    """Weighted least squares y = a + b x with a >= 0; through the origin where x has no spread
+    (a single row cannot separate the two)."""
+    total = sum(weights)
+    mean_x = sum(c * v for c, v in zip(weights, x, strict=True)) / total
+    mean_y = sum(c * v for c, v in zip(weights, y, strict=True)) / total
+    spread = sum(c * (v - mean_x) ** 2 for c, v in zip(weights, x, strict=True))
+    if spread == 0:
+        return 0.0, mean_y / mean_x
+    slope = (
+        sum(c * (u - mean_x) * (v - mean_y) for c, u, v in zip(weights, x, y, strict=True)) / spread
+    )
+    return max(0.0, mean_y - slope * mean_x), slope
 
 
 def mujoco_seconds_per_step(entry: dict, batch: int, threads: int) -> float:
@@ -119,15 +118,15 @@ def choose(
     other = "mujoco" if backend == "mjx" else "mjx"
     figures = "" if source == accelerator else f" (figures of {source})"
     reason = (
-        f"{batch} rollouts x {calls} calls: {backend} predicted {predicted[backend]:.0f} s, "
-        f"{other} {predicted[other]:.0f} s on {threads} threads{figures}"
+        f"{batch} rollouts x {calls} calls predicted {predicted[backend]:.0f} s on {backend}, "
+        f"{predicted[other]:.0f} s on {other} (C engine on {threads} threads{figures})"
     )
     return Choice(backend, reason, predicted)
 
 
 def crossover(entry: dict, threads: int, limit: int = 1 << 16) -> int:
-    """The smallest batch above which MJX runs more steps per second than the C engine on
-    `threads` threads, compile excluded (`limit` where it never does up to there)."""
+    """The smallest batch at which MJX runs more steps per second than the C engine on
+    `threads` threads, compile excluded (`limit` where it never does below that)."""
     for batch in range(1, limit):
         cpu = batch / mujoco_seconds_per_step(entry, batch, threads)
         if mjx_steps_per_s(entry["mjx"], batch) > cpu:

@@ -48,7 +48,7 @@ def test_choice_follows_the_batch_and_the_compile():
     small = ec.choose(table, "gpu:Card", batch=31, steps=4000, calls=150, threads=16)
     large = ec.choose(table, "gpu:Card", batch=4096, steps=4000, calls=150, threads=16)
     assert (small.backend, large.backend) == ("mujoco", "mjx")
-    assert "mujoco predicted 12 s" in small.reason and "on 16 threads" in small.reason
+    assert "predicted 12 s on mujoco" in small.reason and "on 16 threads" in small.reason
     # 4096 on 16 threads is 256 rounds, 10.2 s a call on the C engine, 8.2 s on MJX: over 150
     # calls MJX wins, but a single call does not pay back its 20 s compile.
     assert ec.choose(table, "gpu:Card", 4096, 4000, 1, 16).backend == "mujoco"
