@@ -74,6 +74,7 @@ precision)
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
+  section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
   section highest 45 $bench --out /tmp/p0 $v
   cp /tmp/p0/results.json "$out/p_highest.json"
   section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v

@@ -72,3 +72,47 @@ def test_tune_timing_records_the_parts_of_a_shortened_tune(tmp_path):
     assert tune["iterations"] == 3
     assert tune["before_first_iteration_s"] > 0 and tune["iteration_median_s"] > 0
     assert tune["wall_s"] >= tune["before_first_iteration_s"] + tune["first_iteration_s"]
+
+
+HLO = """HloModule jit_f, entry_computation_layout={(f32[3]{0})->f32[3]{0}}
+
+%fused_computation (param_0: f32[3]) -> f32[3] {
+  %param_0 = f32[3]{0} parameter(0)
+  %multiply = f32[3]{0} multiply(%param_0, %param_0), metadata={op_name="x"}
+  ROOT %add = f32[3]{0} add(%multiply, %multiply)
+}
+
+%body (arg_tuple: (s32[], /*index=1*/f32[3])) -> (s32[], f32[3]) {
+  %arg_tuple = (s32[], f32[3]{0}) parameter(0)
+  %gte = f32[3]{0} get-tuple-element(%arg_tuple), index=1
+  %fusion = f32[3]{0} fusion(%gte), kind=kLoop, calls=%fused_computation
+  ROOT %t = (s32[], f32[3]{0}) tuple(%gte, %fusion)
+}
+
+ENTRY %main (x: f32[3]) -> f32[3] {
+  %x = f32[3]{0} parameter(0)
+  %dot = f32[3]{0} dot(%x, %x), lhs_contracting_dims={}
+  %while = (s32[], f32[3]{0}) while(%x), condition=%cond, body=%body
+  ROOT %copy = f32[3]{0} copy(%dot)
+}
+"""
+
+
+def test_step_cost_counts_what_runs_outside_fusions():
+    """Fusion bodies are not counted (their fusion is, once); renames and bundles are free."""
+    from exojax.experiments import step_cost
+
+    assert step_cost.hlo_counts(HLO) == {"fusion": 1, "dot": 1, "while": 1, "copy": 1}
+
+
+def test_step_cost_counts_primitives_inside_loops():
+    import jax
+    import jax.numpy as jnp
+
+    from exojax.experiments import step_cost
+
+    def f(x):
+        return jax.lax.while_loop(lambda c: c[0] < 3, lambda c: (c[0] + 1, c[1] * 2.0), (0, x))
+
+    counts = step_cost.jaxpr_counts(jax.make_jaxpr(f)(jnp.ones(3)).jaxpr)
+    assert counts["while"] == 1 and counts["mul"] == 1 and counts["lt"] == 1

@@ -1,0 +1,118 @@
+"""What one MJX physics step of the model is made of, as this machine's XLA compiles it.
+
+    python -m exojax.experiments.step_cost [--out FILE]
+
+A step's time at small batches is set by how many kernels it launches, not by its arithmetic:
+this counts the JAX operations in `mjx.step`, the loops among them, and the operations left in
+the compiled program outside fusions (each a kernel or library call on a GPU; on a CPU the same
+count of separately run pieces). Run it on the GPU to count that GPU's kernels.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import pathlib
+import re
+import sys
+
+from exojax.args import OneLineParser, UsageError
+
+# Instructions that only rename or bundle buffers: no kernel runs for them.
+FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
+# A computation starts unindented ("%name (params) -> type {" or "ENTRY %name ..."); its
+# instructions are indented; a lone "}" ends it.
+_HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
+_OPCODE = re.compile(r"=\s*(?:\([^=]*?\)|\S+)\s+([a-z][\w-]*)\(")
+_CALLS = re.compile(r"calls=%?([\w.\-]+)")
+
+
+def jaxpr_counts(jaxpr) -> collections.Counter:
+    """Primitives in a jaxpr, nested jaxprs (loop bodies, branches, inner jits) included."""
+    counts = collections.Counter()
+    for eqn in jaxpr.eqns:
+        counts[eqn.primitive.name] += 1
+        for value in eqn.params.values():
+            for sub in value if isinstance(value, list | tuple) else [value]:
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    counts += jaxpr_counts(inner)
+    return counts
+
+
+def hlo_counts(text: str) -> dict:
+    """Instructions of a compiled HLO module outside fusion bodies, by opcode."""
+    computations: dict[str, list[str]] = {}
+    name = None
+    for line in text.splitlines():
+        header = _HEADER.match(line)
+        if header and not line.startswith(" "):
+            name = header.group(1)
+            computations[name] = []
+        elif name is not None and line.strip() == "}":
+            name = None
+        elif name is not None:
+            computations[name].append(line)
+    fused = {
+        callee
+        for lines in computations.values()
+        for line in lines
+        if " fusion(" in line
+        for callee in _CALLS.findall(line)
+    }
+    counts = collections.Counter()
+    for comp, lines in computations.items():
+        if comp in fused:
+            continue
+        for line in lines:
+            match = _OPCODE.search(line)
+            if match and match.group(1) not in FREE:
+                counts[match.group(1)] += 1
+    return dict(counts)
+
+
+def main(argv=None) -> int:
+    p = OneLineParser(prog="python -m exojax.experiments.step_cost")
+    p.add_argument("--out", type=pathlib.Path)
+    try:
+        args = p.parse_args(argv)
+    except UsageError as err:
+        print(f"exojax step_cost: error: {err}", file=sys.stderr)
+        return 2
+    import jax  # noqa: PLC0415
+
+    from exojax import config as cfg  # noqa: PLC0415
+    from exojax import rollout_mjx  # noqa: PLC0415
+
+    mjx = rollout_mjx.mjx
+    task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
+    device = rollout_mjx.put(task)
+
+    def step(model, data):
+        with jax.default_matmul_precision(rollout_mjx.MATMUL_PRECISION):
+            return mjx.step(model, data)
+
+    jaxpr_ops = jaxpr_counts(jax.make_jaxpr(step)(device.mjx_model, device.data0).jaxpr)
+    compiled = jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
+    kernels = hlo_counts(compiled)
+    dev = jax.devices()[0]
+    report = {
+        "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+        "jax_operations": sum(jaxpr_ops.values()),
+        "loops": {k: jaxpr_ops[k] for k in ("while", "scan", "cond")},
+        "compiled_operations_outside_fusions": sum(kernels.values()),
+        "compiled_by_opcode": dict(sorted(kernels.items(), key=lambda kv: -kv[1])),
+    }
+    print(
+        f"{report['device']}: one physics step is {report['jax_operations']} JAX operations "
+        f"({report['loops']['while']} while loops), compiled into "
+        f"{report['compiled_operations_outside_fusions']} operations outside fusions, of which "
+        f"{kernels.get('fusion', 0)} fusions"
+    )
+    if args.out:
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
