@@ -4,7 +4,8 @@
 condensed per accelerator into `exojax/throughput.json` by `condense`:
 
 - MJX: steps per second at each measured batch size, read at the batch at hand by log-log
-  interpolation (clamped at the ends), and the compile time of its first call, paid once.
+  interpolation; below the smallest batch the time per step is held, above the largest the
+  throughput; and the compile time of its first call, paid once.
 - The C engine: `mujoco.batch` gives each thread whole simulations, so a physics step of B
   simulations on n threads takes ceil(B / n) rounds of one thread's step, plus a fixed cost per
   step (the PID law in NumPy between steps, the threads' hand-over). Both are fitted to the same
@@ -37,6 +38,8 @@ def condense(results: dict) -> dict:
     rounds = [math.ceil(r["batch"] / threads) for r in cpu]
     per_step = [r["wall_s"] / r["steps"] for r in cpu]
     overhead, per_round = _line_fit(rounds, per_step, [1.0 / w**2 for w in per_step])
+    if not per_round > 0:
+        raise ValueError("the C-engine rows do not grow with the batch: no rate can be fitted")
     return {
         "date": results["date"],
         "command": results["command"],
@@ -49,18 +52,25 @@ def condense(results: dict) -> dict:
 
 
 def _line_fit(x: list, y: list, weights: list) -> tuple[float, float]:
-    """Weighted least squares y = a + b x with a >= 0; through the origin where x has no spread
-    (a single row cannot separate the two)."""
+    """Weighted least squares y = a + b x with a >= 0: through the origin (a = 0) where the x
+    do not differ (a single batch size cannot separate the two) or the free fit's a is negative.
+    """
+
+    def origin() -> tuple[float, float]:
+        return 0.0, sum(c * u * v for c, u, v in zip(weights, x, y, strict=True)) / sum(
+            c * u * u for c, u in zip(weights, x, strict=True)
+        )
+
+    if min(x) == max(x):  # integers (rounds): an exact test, unlike a float spread
+        return origin()
     total = sum(weights)
     mean_x = sum(c * v for c, v in zip(weights, x, strict=True)) / total
     mean_y = sum(c * v for c, v in zip(weights, y, strict=True)) / total
-    spread = sum(c * (v - mean_x) ** 2 for c, v in zip(weights, x, strict=True))
-    if spread == 0:
-        return 0.0, mean_y / mean_x
-    slope = (
-        sum(c * (u - mean_x) * (v - mean_y) for c, u, v in zip(weights, x, y, strict=True)) / spread
-    )
-    return max(0.0, mean_y - slope * mean_x), slope
+    slope = sum(
+        c * (u - mean_x) * (v - mean_y) for c, u, v in zip(weights, x, y, strict=True)
+    ) / sum(c * (u - mean_x) ** 2 for c, u in zip(weights, x, strict=True))
+    intercept = mean_y - slope * mean_x
+    return (intercept, slope) if intercept >= 0 else origin()
 
 
 def mujoco_seconds_per_step(entry: dict, batch: int, threads: int) -> float:

@@ -48,7 +48,7 @@ def put(task: Task) -> Device:
 
 # Dot products in full float32. Left to XLA, a GPU may run float32 dots at reduced precision
 # (TF32 on the tensor cores). At XLA's default an H200's ITAE differed from the C engine's by
-# 1e-5 to 3e-5 per rollout, against 1e-6 on the CPU, and a contact knife-edge by 8e-3; reduced-
+# 6e-6 to 3e-5 per rollout, against 1e-6 on the CPU, and a contact knife-edge by 8e-3; reduced-
 # precision dots are the suspected cause, not yet confirmed on a GPU (benchmarks/RESULTS.md,
 # change 3). MJX's matrices here are 8 x 8: full precision costs no tensor-core speed-up.
 MATMUL_PRECISION = "highest"

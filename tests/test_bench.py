@@ -89,20 +89,49 @@ HLO = """HloModule jit_f, entry_computation_layout={(f32[3]{0})->f32[3]{0}}
   ROOT %t = (s32[], f32[3]{0}) tuple(%gte, %fusion)
 }
 
+%cond (arg: (s32[], f32[3])) -> pred[] {
+  %arg = (s32[], f32[3]{0}) parameter(0)
+  ROOT %lt = pred[] compare(%arg, %arg), direction=LT
+}
+
+%region_sum (a: f32[], b: f32[]) -> f32[] {
+  %a = f32[] parameter(0)
+  %b = f32[] parameter(1)
+  ROOT %sum = f32[] add(%a, %b)
+}
+
+%branch_0 (p: f32[3]) -> f32[3] {
+  %p = f32[3]{0} parameter(0)
+  ROOT %neg = f32[3]{0} negate(%p)
+}
+
 ENTRY %main (x: f32[3]) -> f32[3] {
   %x = f32[3]{0} parameter(0)
   %dot = f32[3]{0} dot(%x, %x), lhs_contracting_dims={}
-  %while = (s32[], f32[3]{0}) while(%x), condition=%cond, body=%body
+  %wide = WIDE while(%x), condition=%cond, body=%body
+  %r = f32[] reduce(%x, %x), dimensions={0}, to_apply=%region_sum
+  %c = f32[3]{0} conditional(%r, %x), branch_computations={%branch_0, %branch_0}
   ROOT %copy = f32[3]{0} copy(%dot)
 }
-"""
+""".replace("WIDE", "(s32[], f32[3]{0}, f32[3]{0}, f32[3]{0}, f32[3]{0}, /*index=5*/f32[3]{0})")
 
 
 def test_step_cost_counts_what_runs_outside_fusions():
-    """Fusion bodies are not counted (their fusion is, once); renames and bundles are free."""
+    """What ENTRY reaches through loops and branches counts; fusion bodies and reducers are one
+    instruction of their caller; renames and bundles are free; a wide tuple type's index
+    comments do not hide its instruction."""
     from exojax.experiments import step_cost
 
-    assert step_cost.hlo_counts(HLO) == {"fusion": 1, "dot": 1, "while": 1, "copy": 1}
+    assert step_cost.hlo_counts(HLO) == {
+        "fusion": 1,
+        "dot": 1,
+        "while": 1,
+        "compare": 1,
+        "reduce": 1,
+        "conditional": 1,
+        "negate": 1,
+        "copy": 1,
+    }
 
 
 def test_step_cost_counts_primitives_inside_loops():

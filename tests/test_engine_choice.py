@@ -4,6 +4,7 @@ import json
 import math
 import pathlib
 
+import numpy as np
 import pytest
 
 from exojax import engine_choice as ec
@@ -113,6 +114,59 @@ def test_condense_recovers_the_thread_rate_and_the_step_overhead():
     assert one["mujoco_step_overhead_s"] == 0.0
     with pytest.raises(ValueError, match="no MJX rows"):
         ec.condense(_results(cpu))
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_condense_fits_a_positive_rate_from_any_rows(seed):
+    """Random rows, one or several, often of one batch size (the rounds then do not differ):
+    the rate is positive, the overhead not negative, and noise-free rows are fitted exactly."""
+    rng = np.random.default_rng(seed)
+    threads = int(rng.choice([2, 16, 128]))
+    rate, overhead = rng.uniform(2e4, 2e5), rng.uniform(0.0, 2e-4)
+    batches = [int(b) for b in rng.choice([1, 30, 91, 256, 4096], size=rng.integers(1, 5))]
+    cpu = [
+        {
+            "backend": "mujoco",
+            "batch": n,
+            "steps": 4000,
+            "wall_s": 4000 * (overhead + math.ceil(n / threads) / rate),
+        }
+        for n in batches
+    ]
+    mjx = [
+        {
+            "backend": "mjx",
+            "batch": 30,
+            "steps": 4000,
+            "steps_per_s": 3e4,
+            "wall_s": 4.0,
+            "first_call_s": 20.0,
+        }
+    ]
+    entry = ec.condense(_results(cpu + mjx, cpu_count=threads))
+    assert entry["mujoco_thread_steps_per_s"] > 0 and entry["mujoco_step_overhead_s"] >= 0
+    for row in cpu:
+        predicted = row["steps"] * ec.mujoco_seconds_per_step(entry, row["batch"], threads)
+        assert predicted == pytest.approx(row["wall_s"], rel=1e-6)
+
+
+def test_condense_refuses_rows_that_do_not_grow():
+    cpu = [
+        {"backend": "mujoco", "batch": n, "steps": 100, "wall_s": w}
+        for n, w in ((30, 2.0), (4096, 1.0))
+    ]
+    mjx = [
+        {
+            "backend": "mjx",
+            "batch": 30,
+            "steps": 100,
+            "steps_per_s": 1e3,
+            "wall_s": 1.0,
+            "first_call_s": 2.0,
+        }
+    ]
+    with pytest.raises(ValueError, match="do not grow"):
+        ec.condense(_results(cpu + mjx))
 
 
 def test_packaged_table_is_the_benchmark_condensed():

@@ -23,8 +23,12 @@ FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
 # A computation starts unindented ("%name (params) -> type {" or "ENTRY %name ..."); its
 # instructions are indented; a lone "}" ends it.
 _HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
+_COMMENT = re.compile(r"/\*.*?\*/")
 _OPCODE = re.compile(r"=\s*(?:\([^=]*?\)|\S+)\s+([a-z][\w-]*)\(")
-_CALLS = re.compile(r"calls=%?([\w.\-]+)")
+# The computations an instruction runs as code of its own: loop conditions and bodies, branches,
+# plain calls. A fusion's body is one kernel and a reducer's (to_apply of a reduce, sort,
+# scatter) runs inside its caller's kernel: neither is followed.
+_FOLLOWED = {"while": ("condition", "body"), "conditional": ("branch_computations",)}
 
 
 def jaxpr_counts(jaxpr) -> collections.Counter:
@@ -40,34 +44,56 @@ def jaxpr_counts(jaxpr) -> collections.Counter:
     return counts
 
 
-def hlo_counts(text: str) -> dict:
-    """Instructions of a compiled HLO module outside fusion bodies, by opcode."""
+def _computations(text: str) -> tuple[dict[str, list[str]], str]:
+    """The module's computations (name -> instruction lines, comments removed) and ENTRY's name."""
     computations: dict[str, list[str]] = {}
-    name = None
+    name = entry = None
     for line in text.splitlines():
         header = _HEADER.match(line)
         if header and not line.startswith(" "):
             name = header.group(1)
             computations[name] = []
+            if line.startswith("ENTRY"):
+                entry = name
         elif name is not None and line.strip() == "}":
             name = None
         elif name is not None:
-            computations[name].append(line)
-    fused = {
-        callee
-        for lines in computations.values()
-        for line in lines
-        if " fusion(" in line
-        for callee in _CALLS.findall(line)
-    }
-    counts = collections.Counter()
-    for comp, lines in computations.items():
-        if comp in fused:
+            computations[name].append(_COMMENT.sub("", line))
+    if entry is None:
+        raise ValueError("no ENTRY computation in the HLO text")
+    return computations, entry
+
+
+def _callees(line: str, opcode: str) -> list[str]:
+    keys = _FOLLOWED.get(opcode, ("to_apply", "calls") if opcode == "call" else ())
+    names = []
+    for key in keys:
+        match = re.search(key + r"=\{?([^}]*?)(?:\}|,\s*[a-z_]+=|$)", line)
+        if match:
+            names += [n.strip().lstrip("%") for n in match.group(1).split(",") if n.strip()]
+    return names
+
+
+def hlo_counts(text: str) -> dict:
+    """Instructions that run as kernels (or library calls) in a compiled HLO module, by opcode:
+    those of ENTRY and of the loop bodies, conditions, branches and calls it reaches; fusion
+    bodies and reducers count as the one instruction that runs them."""
+    computations, entry = _computations(text)
+    counts: collections.Counter = collections.Counter()
+    seen, todo = set(), [entry]
+    while todo:
+        name = todo.pop()
+        if name in seen or name not in computations:
             continue
-        for line in lines:
+        seen.add(name)
+        for line in computations[name]:
             match = _OPCODE.search(line)
-            if match and match.group(1) not in FREE:
-                counts[match.group(1)] += 1
+            if not match:
+                continue
+            opcode = match.group(1)
+            if opcode not in FREE:
+                counts[opcode] += 1
+            todo += _callees(line, opcode)
     return dict(counts)
 
 
@@ -103,11 +129,12 @@ def main(argv=None) -> int:
         "compiled_operations_outside_fusions": sum(kernels.values()),
         "compiled_by_opcode": dict(sorted(kernels.items(), key=lambda kv: -kv[1])),
     }
+    loops = report["loops"]
     print(
         f"{report['device']}: one physics step is {report['jax_operations']} JAX operations "
-        f"({report['loops']['while']} while loops), compiled into "
-        f"{report['compiled_operations_outside_fusions']} operations outside fusions, of which "
-        f"{kernels.get('fusion', 0)} fusions"
+        f"({loops['while']} while, {loops['scan']} scan, {loops['cond']} cond), compiled into "
+        f"{report['compiled_operations_outside_fusions']} operations that run on their own "
+        f"({kernels.get('fusion', 0)} fusions, {kernels.get('while', 0)} while loops)"
     )
     if args.out:
         args.out.write_text(json.dumps(report, indent=2) + "\n")
