@@ -35,3 +35,14 @@ def int_at_least(name: str, minimum: int):
 
 def positive_int(name: str):
     return int_at_least(name, 1)
+
+
+def check_output_file(path, flag: str = "--out") -> None:
+    """Before the work, not after it: a file to write whose folder exists and that is no folder."""
+    import pathlib  # noqa: PLC0415
+
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise UsageError(f"{flag} {path} is a directory; name a file")
+    if not path.parent.is_dir():
+        raise UsageError(f"{flag} {path}: its folder {path.parent} does not exist")

@@ -48,9 +48,12 @@ def check(out: pathlib.Path, resume: bool, force: bool) -> None:
 
 def _stored(out: pathlib.Path, name: str) -> dict:
     try:
-        return json.loads((out / name).read_text())
+        value = json.loads((out / name).read_text())
     except (OSError, ValueError) as err:
         raise RunError(f"cannot resume {out}: its {name} is unreadable ({err})") from None
+    if not isinstance(value, dict):
+        raise RunError(f"cannot resume {out}: its {name} is not a JSON object")
+    return value
 
 
 def started_backend(out: pathlib.Path) -> str | None:
@@ -58,8 +61,12 @@ def started_backend(out: pathlib.Path) -> str | None:
     return _stored(out, "run.json").get("backend") if (out / "run.json").exists() else None
 
 
-def _without_backend(config_dict: dict) -> dict:
-    return {**config_dict, "run": {k: v for k, v in config_dict["run"].items() if k != "backend"}}
+def without_backend(config_dict: dict) -> dict:
+    """A configuration's dict less its engine: what a resumed or reused run must match."""
+    run = config_dict.get("run")
+    if not isinstance(run, dict):
+        return config_dict
+    return {**config_dict, "run": {k: v for k, v in run.items() if k != "backend"}}
 
 
 def prepare(
@@ -70,8 +77,8 @@ def prepare(
     force: bool,
 ) -> None:
     if resume:
-        stored = _without_backend(_stored(out, "config.json"))
-        if stored != _without_backend(json.loads(json.dumps(cfg.to_dict(config)))):
+        stored = without_backend(_stored(out, "config.json"))
+        if stored != without_backend(json.loads(json.dumps(cfg.to_dict(config)))):
             raise RunError(
                 f"{out} was started with another configuration; resume it with the "
                 "same config and options, or --force to start over"

@@ -10,20 +10,20 @@ from exojax.experiments import bench
 
 def test_tiny_benchmark_writes_the_results_contract(tmp_path):
     out = tmp_path / "bench"
-    argv = ["--out", str(out), "--batches", "3", "--cpu-batches", "3", "5", "--steps", "20"]
+    argv = ["--out", str(out), "--batches", "3", "--cpu-batches", "3", "64", "--steps", "20"]
     assert bench.main([*argv, "--repeats", "1", "--no-tune", "--option", "iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["card"] == results["rows"][0]["device"] and results["card"].startswith("cpu")
     assert [(r["backend"], r["batch"]) for r in results["rows"]] == [
         ("mjx", 3),
         ("mujoco", 3),
-        ("mujoco", 5),
+        ("mujoco", 64),
     ]
     for row in results["rows"]:
         assert row["steps"] == 20 and row["steps_per_s"] > 0
     mjx = results["rows"][0]
     assert mjx["first_call_s"] >= mjx["wall_s"] and mjx["finite_fraction"] == 1.0
-    assert results["model_options"] == ["iterations=2"]
+    assert results["throughput_model_options"] == ["iterations=2"]
     # Both engines measured, so the crossover is given (its value means little at 20 steps).
     assert 1 <= results["crossover_batch"] <= 65536
     assert (out / "throughput.png").stat().st_size > 10_000
@@ -36,6 +36,8 @@ def test_tiny_benchmark_writes_the_results_contract(tmp_path):
         (["--repeats", "x"], "--repeats"),
         (["--option", "bogus=1"], "bogus"),
         (["--option", "iterations=x"], "iterations"),
+        (["--option", "iterations=0"], "at least 1"),
+        (["--option", "timestep=0.001"], "timestep"),
         (["--tune-config", "/nonexistent.toml"], "nonexistent"),
     ],
 )

@@ -221,5 +221,7 @@ def test_mjx_rollout_traces_its_dot_products_in_full_float32():
                 device, jnp.ones((3, 3))
             )
         )
-        found = set(re.findall(r"precision=\(Precision\.(\w+)", jaxpr))
-        assert found == {traced}, (asked, found)
+        found = re.findall(r"precision=\(Precision\.(\w+)", jaxpr)
+        # Every dot carries the asked precision: none left at None ("whatever XLA likes").
+        assert len(found) == jaxpr.count("dot_general[") > 0, (asked, len(found))
+        assert set(found) == {traced}, (asked, set(found))

@@ -133,11 +133,16 @@ def test_pso_baseline_runs(tmp_path):
     assert history["w"] == [1.2] * 3 and history["c1"] == [2.0] * 3
 
 
-def test_stopped_run_resumes_to_the_same_gains(tmp_path):
-    """A run stopped after some iterations and resumed ends with an uninterrupted run's gains."""
+@pytest.mark.parametrize(
+    "backend, size",
+    [("mujoco", dict(iterations=6)), ("mjx", dict(steps=20, particles=3, iterations=6))],
+)
+def test_stopped_run_resumes_to_the_same_gains(tmp_path, backend, size):
+    """A run stopped after some iterations and resumed ends with an uninterrupted run's gains,
+    on the C engine and on MJX (whose loop queues the next iteration ahead of the checkpoint)."""
     from exojax import config, tune
 
-    cfg = config.load(_config(tmp_path, iterations=6))
+    cfg = config.load(_config(tmp_path, backend=backend, **size))
     whole = tune.run(cfg, tmp_path / "whole")
     assert tune.run(cfg, tmp_path / "part", stop_after=2) == {}
     assert not (tmp_path / "part" / "result.json").exists()
@@ -198,10 +203,13 @@ def test_unreadable_run_files_give_one_line(tmp_path, capsys):
     run.mkdir()
     (run / "config.json").write_text("{broken")
     assert cli.main(["tune", "--out", str(run), "--resume"]) == 2
+    for wrong_shape in ("[1]", "{}"):  # valid JSON, not a configuration
+        (run / "config.json").write_text(wrong_shape)
+        assert cli.main(["tune", "--config", str(QUICK), "--out", str(run), "--resume"]) == 2
     (tmp_path / "afile").write_text("x")
     assert cli.main(["tune", "--config", str(QUICK), "--out", str(tmp_path / "afile" / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all(line.startswith("exojax: error:") for line in err), err
+    assert len(err) == 4 and all(line.startswith("exojax: error:") for line in err), err
 
 
 def test_kill_9_then_resume_equals_uninterrupted(tmp_path):

@@ -222,25 +222,42 @@ def parser() -> OneLineParser:
     return p
 
 
+# The solver's options, the ones a speed variant changes, and the least each may be: others
+# (the timestep, say) would change the task the rows are compared on.
+SOLVER_OPTIONS = {
+    "iterations": 1,
+    "ls_iterations": 1,
+    "tolerance": 0.0,
+    "ls_tolerance": 0.0,
+    "noslip_iterations": 0,
+    "noslip_tolerance": 0.0,
+}
+
+
 def set_options(opt, options: list[str]) -> None:
-    """`NAME=VALUE` pairs onto `mj_model.opt`, each checked, one line for a bad one."""
+    """`NAME=VALUE` solver options onto `mj_model.opt`, each checked, one line for a bad one."""
     for option in options:
-        name, sep, value = option.partition("=")
-        if not sep or name.startswith("_") or not hasattr(opt, name):
-            raise UsageError(f"--option {option!r} is not NAME=VALUE of a MuJoCo option")
-        kind = type(getattr(opt, name))
-        try:
-            setattr(opt, name, kind(value))
-        except (TypeError, ValueError):
+        name, sep, text = option.partition("=")
+        if not sep or name not in SOLVER_OPTIONS:
             raise UsageError(
-                f"--option {name} must be of type {kind.__name__}, got {value!r}"
-            ) from None
+                f"--option {option!r}: NAME=VALUE with NAME one of {', '.join(SOLVER_OPTIONS)}"
+            )
+        kind, least = type(getattr(opt, name)), SOLVER_OPTIONS[name]
+        try:
+            value = kind(text)
+        except ValueError:
+            raise UsageError(f"--option {name} must be {kind.__name__}, got {text!r}") from None
+        if not value >= least:
+            raise UsageError(f"--option {name} must be at least {least}, got {text!r}")
+        setattr(opt, name, value)
 
 
 def main(argv=None) -> int:
+    from exojax import model, run_dir  # noqa: PLC0415
+
     try:
         return _main(argv)
-    except (UsageError, cfg.ConfigError) as err:
+    except (UsageError, cfg.ConfigError, model.ModelError, run_dir.RunError) as err:
         print(f"exojax bench: error: {err}", file=sys.stderr)
         return 2
 
@@ -265,12 +282,16 @@ def _main(argv) -> int:
     set_options(task.mj_model.opt, args.option)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
+        probe = args.out / ".bench-probe"
+        probe.write_text("")  # before any figure is taken, not after the first
+        probe.unlink()
     except OSError as err:
         raise UsageError(f"cannot write to --out {args.out}: {err.strerror}") from None
     result = {
         "card": "none",
         "date": datetime.date.today().isoformat(),
-        "command": "python -m exojax.experiments.bench " + shlex.join(argv or sys.argv[1:]),
+        "command": "python -m exojax.experiments.bench "
+        + shlex.join(sys.argv[1:] if argv is None else argv),
         "host": {
             "cpu_count": os.cpu_count(),
             "machine": platform.machine(),
@@ -278,7 +299,7 @@ def _main(argv) -> int:
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
         },
         "steps": task.steps,
-        "model_options": args.option,
+        "throughput_model_options": args.option,
         "rows": [],
     }
     rows: list[dict] = []
@@ -303,18 +324,20 @@ def _main(argv) -> int:
 
         bench_tune(args.tune_backends, args.out, tune_config, save_tune)
     if {r["backend"] for r in rows} == {"mjx", "mujoco"}:
-        entry = engine_choice.condense(result)
-        # Steady state (compile excluded), on this machine's cores.
-        result["crossover_batch"] = engine_choice.crossover(
-            entry, result["host"]["cpu_count"], limit=65536
-        )
-        save()
-        batch = result["crossover_batch"]
-        print(
-            f"crossover: MJX runs more steps/s than the C engine from {batch} simulations"
-            if batch < 65536
-            else "crossover: the C engine runs more steps/s at every batch up to 65536"
-        )
+        try:
+            entry = engine_choice.condense(result)
+        except ValueError as err:  # rows too noisy to fit (tiny horizons, say): no crossover
+            print(f"crossover: not computed ({err})")
+        else:
+            # Steady state (compile excluded), on this machine's cores.
+            batch = engine_choice.crossover(entry, result["host"]["cpu_count"], limit=65536)
+            result["crossover_batch"] = batch
+            save()
+            print(
+                f"crossover: MJX runs more steps/s than the C engine from {batch} simulations"
+                if batch < 65536
+                else "crossover: the C engine runs more steps/s at every batch up to 65536"
+            )
     if rows:
         plot(rows, args.out / "throughput.png", f"{result['card']}, {task.steps} steps, contact on")
     return 0

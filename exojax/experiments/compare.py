@@ -80,8 +80,12 @@ def _tune(config, run_dir: pathlib.Path, zn_result: dict, name: str) -> dict:
     if (run_dir / "result.json").exists():
         stored = json.loads((run_dir / "config.json").read_text())
         from exojax import config as cfg  # noqa: PLC0415
+        from exojax import run_dir as rd  # noqa: PLC0415
 
-        if stored != json.loads(json.dumps(cfg.to_dict(config))):
+        # The engine aside: an `auto` comparison pins the engine it chose into each run.
+        if rd.without_backend(stored) != rd.without_backend(
+            json.loads(json.dumps(cfg.to_dict(config)))
+        ):
             raise CompareError(f"{run_dir} was run with another configuration: use --force")
         _say(f"{name}: finished earlier, read back")
         return json.loads((run_dir / "result.json").read_text())
@@ -151,7 +155,12 @@ def compare(
             if (out / "zn_wall.json").exists()
             else {}
         )
-        if stage.get("inputs") != json.loads(json.dumps(zn_inputs)):
+        if "inputs" not in stage:
+            raise CompareError(
+                f"{out}/zn.json has no record of what it was computed for (zn_wall.json): "
+                "use --force"
+            )
+        if stage["inputs"] != json.loads(json.dumps(zn_inputs)):
             raise CompareError(
                 f"{out}/zn.json was computed for another subject or [zn] settings: use --force"
             )

@@ -16,7 +16,7 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax import rollout_mujoco
-from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
+from exojax.args import OneLineParser, UsageError, check_output_file, int_at_least, positive_int
 from exojax.experiments.bench import particle_gains
 
 
@@ -29,6 +29,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=pathlib.Path)
     try:
         args = p.parse_args(argv)
+        if args.out is not None:
+            check_output_file(args.out)
     except UsageError as err:
         print(f"exojax parity: error: {err}", file=sys.stderr)
         return 2

@@ -16,7 +16,7 @@ import pathlib
 import re
 import sys
 
-from exojax.args import OneLineParser, UsageError
+from exojax.args import OneLineParser, UsageError, check_output_file
 
 # Instructions that only rename or bundle buffers: no kernel runs for them.
 FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
@@ -102,6 +102,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", type=pathlib.Path)
     try:
         args = p.parse_args(argv)
+        if args.out is not None:
+            check_output_file(args.out)
     except UsageError as err:
         print(f"exojax step_cost: error: {err}", file=sys.stderr)
         return 2
