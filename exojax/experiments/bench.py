@@ -50,14 +50,13 @@ def _median_time(fn, repeats: int) -> float:
 def bench_mjx(
     task, batches, repeats, unroll=1, precision="highest", save=lambda rows: None
 ) -> list[dict]:
-    import jax  # noqa: PLC0415
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from exojax import rollout_mjx  # noqa: PLC0415
+    from exojax import rollout_mjx, tune  # noqa: PLC0415
 
     device = rollout_mjx.put(task)
     evaluate = rollout_mjx.make_evaluate(task, unroll=unroll, precision=precision)
-    dev = jax.devices()[0]
+    device_label = tune.device_name("mjx")
     rows = []
     for n in batches:
         gains = jnp.asarray(particle_gains(n), jnp.float32)
@@ -68,7 +67,7 @@ def bench_mjx(
         rows.append(
             {
                 "backend": "mjx",
-                "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+                "device": device_label,
                 "batch": n,
                 "steps": task.steps,
                 "wall_s": wall,

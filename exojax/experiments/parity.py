@@ -16,7 +16,7 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax import rollout_mujoco
-from exojax.args import OneLineParser, UsageError, check_output_file, int_at_least, positive_int
+from exojax.args import OneLineParser, int_at_least, parse_with_output_file, positive_int
 from exojax.experiments.bench import particle_gains
 
 
@@ -27,25 +27,19 @@ def main(argv=None) -> int:
     )
     p.add_argument("--particles", type=positive_int("--particles"), default=8)
     p.add_argument("--out", type=pathlib.Path)
-    try:
-        args = p.parse_args(argv)
-        if args.out is not None:
-            check_output_file(args.out)
-    except UsageError as err:
-        print(f"exojax parity: error: {err}", file=sys.stderr)
+    args = parse_with_output_file(p, argv, "parity")
+    if args is None:
         return 2
-    import jax  # noqa: PLC0415
 
-    from exojax import rollout_mjx  # noqa: PLC0415
+    from exojax import rollout_mjx, tune  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=args.steps))
     gains = particle_gains(args.particles, seed=1)
     c_engine = rollout_mujoco.evaluate(task, gains)
     mjx = rollout_mjx.evaluate(task, gains.astype(np.float32))
     rel = np.abs(mjx - c_engine) / np.abs(c_engine)
-    device = jax.devices()[0]
     report = {
-        "device": f"{device.platform}:{getattr(device, 'device_kind', '')}",
+        "device": tune.device_name("mjx"),
         "steps": task.steps,
         "particles": args.particles,
         "max_relative_itae_difference": float(rel.max()),

@@ -16,7 +16,7 @@ import pathlib
 import re
 import sys
 
-from exojax.args import OneLineParser, UsageError, check_output_file
+from exojax.args import OneLineParser, parse_with_output_file
 
 # Instructions that only rename or bundle buffers: no kernel runs for them.
 FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
@@ -100,17 +100,13 @@ def hlo_counts(text: str) -> dict:
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m exojax.experiments.step_cost")
     p.add_argument("--out", type=pathlib.Path)
-    try:
-        args = p.parse_args(argv)
-        if args.out is not None:
-            check_output_file(args.out)
-    except UsageError as err:
-        print(f"exojax step_cost: error: {err}", file=sys.stderr)
+    args = parse_with_output_file(p, argv, "step_cost")
+    if args is None:
         return 2
     import jax  # noqa: PLC0415
 
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import rollout_mjx  # noqa: PLC0415
+    from exojax import rollout_mjx, tune  # noqa: PLC0415
 
     mjx = rollout_mjx.mjx
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
@@ -123,9 +119,8 @@ def main(argv=None) -> int:
     jaxpr_ops = jaxpr_counts(jax.make_jaxpr(step)(device.mjx_model, device.data0).jaxpr)
     compiled = jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
     kernels = hlo_counts(compiled)
-    dev = jax.devices()[0]
     report = {
-        "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+        "device": tune.device_name("mjx"),
         "jax_operations": sum(jaxpr_ops.values()),
         "loops": {k: jaxpr_ops[k] for k in ("while", "scan", "cond")},
         "compiled_operations_outside_fusions": sum(kernels.values()),
