@@ -149,22 +149,10 @@ def build_spec(
             0.1 * foot.inertia,
             axis=0,
         )
-        _set_inertial(
-            spec.body(f"exo_femur_{s}"),
-            femur[0],
-            [0, 0, -femur[1]],
-            femur[2],
-            0.01 * femur[2],
-            axis=2,
-        )
-        _set_inertial(
-            spec.body(f"exo_tibia_{s}"),
-            tibia[0],
-            [0, 0, -tibia[1]],
-            tibia[2],
-            0.01 * tibia[2],
-            axis=2,
-        )
+        for name, (mass, com, inertia) in (("exo_femur", femur), ("exo_tibia", tibia)):
+            _set_inertial(
+                spec.body(f"{name}_{s}"), mass, [0, 0, -com], inertia, 0.01 * inertia, axis=2
+            )
         plate_inertia = exo.foot_plate_mass * geo.foot**2 / 12
         _set_inertial(
             spec.body(f"exo_foot_{s}"),

@@ -161,14 +161,18 @@ def _facts(results: dict) -> list[str]:
     ]
 
 
-def _table3(agg: dict, cols: str) -> list[str]:
-    out = [
+def _table_head(title: str, second: str, cols: str) -> list[str]:
+    return [
         "",
-        "## Table 3: PID gains",
+        f"## {title}",
         "",
-        f"| joint | gain | {cols} |",
+        f"| joint | {second} | {cols} |",
         "|---|---|" + "---|" * len(METHODS),
     ]
+
+
+def _table3(agg: dict, cols: str) -> list[str]:
+    out = _table_head("Table 3: PID gains", "gain", cols)
     for k in KINDS:
         for g, name in GAIN_ROWS:
             row = " | ".join(_pm(agg[m]["gains"][k][g], "{:.4g}") for m in METHODS)
@@ -177,13 +181,7 @@ def _table3(agg: dict, cols: str) -> list[str]:
 
 
 def _table5(agg: dict, cols: str) -> list[str]:
-    out = [
-        "",
-        "## Table 5: tracking on the C engine",
-        "",
-        f"| joint | metric | {cols} |",
-        "|---|---|" + "---|" * len(METHODS),
-    ]
+    out = _table_head("Table 5: tracking on the C engine", "metric", cols)
     for k in KINDS:
         for key, name, fmt in TABLE5:
             row = " | ".join(_pm(agg[m]["metrics"][key][k], fmt) for m in METHODS)
