@@ -3,7 +3,7 @@
 #
 #   bash benchmarks/gpu.sh baseline   # throughput at 30..16384 on both engines, parity, tunes
 #   bash benchmarks/gpu.sh precision  # parity at full float32; command buffers (ALL=1: also XLA's
-#                                     # default precision and fewer solver iterations), at 31
+#                                     # default precision, fewer solver iterations, both), at 31
 #   bash benchmarks/gpu.sh variants   # unroll, and the MJX tune (30 iterations) with and without
 #                                     # command buffers
 #
@@ -84,6 +84,9 @@ precision)
     cp /tmp/p1/results.json "$out/p_default.json"
     section solver 45 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
     cp /tmp/p3/results.json "$out/p_solver.json"
+    section cmdbuf_solver 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p4 $v \
+      --option iterations=2 ls_iterations=4
+    cp /tmp/p4/results.json "$out/p_cmdbuf_solver.json"
   fi
   ;;
 *)
