@@ -6,6 +6,7 @@
 #                                     # default precision, fewer solver iterations, both), at 31
 #   bash benchmarks/gpu.sh variants   # unroll, and the MJX tune (30 iterations) with and without
 #                                     # command buffers
+#   bash benchmarks/gpu.sh changes    # the most telling of precision and variants, in one call
 #
 # Meant for a fresh GPU machine whose Python 3.12 has JAX for CUDA but no MuJoCo: wheels in .whl/
 # are installed to /tmp/site first. To fetch them, on any machine:
@@ -15,7 +16,7 @@
 # Every section has its own time limit, so a slow one costs only itself; figures land in
 # $OUT (or runs/gpu when OUT is unset) as each section ends.
 set -u
-stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants|precision}
+stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants|precision|changes}
 out=${OUT:-runs/gpu}
 mkdir -p "$out"
 if [ -d .whl ]; then
@@ -88,6 +89,27 @@ precision)
       --option iterations=2 ls_iterations=4
     cp /tmp/p4/results.json "$out/p_cmdbuf_solver.json"
   fi
+  ;;
+changes)
+  # What fits one call when machines are scarce, most telling first: command buffers beside the
+  # baseline at the paper's batch, parity at full float32, the MJX tune (30 iterations) with
+  # command buffers, then fewer solver iterations, the GPU's kernel count, default precision.
+  cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+  v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
+  section highest 45 $bench --out /tmp/c0 $v
+  cp /tmp/c0/results.json "$out/p_highest.json"
+  section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c1 $v
+  cp /tmp/c1/results.json "$out/p_cmdbuf.json"
+  section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
+    --out "$out/parity_highest.json"
+  section tune_mjx_cmdbuf 200 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
+    --cpu-batches --tune-backends mjx --tune-iterations 30
+  cp /tmp/c2/results.json "$out/v_tune_mjx_cmdbuf.json"
+  section solver 45 $bench --out /tmp/c3 $v --option iterations=2 ls_iterations=4
+  cp /tmp/c3/results.json "$out/p_solver.json"
+  section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
+  section default 45 $bench --out /tmp/c4 $v --precision default
+  cp /tmp/c4/results.json "$out/p_default.json"
   ;;
 *)
   echo "unknown stage: $stage" >&2
