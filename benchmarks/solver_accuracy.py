@@ -1,0 +1,48 @@
+"""How far the solver settings a speed change might use move ITAE, on the C engine.
+
+    python benchmarks/solver_accuracy.py
+
+Scores the benchmark's 31 gain sets (0.5 to 1.5 times Z-N-like gains, `bench.particle_gains`)
+over the paper's horizon with Newton at several iteration caps, against a converged solve
+(100 iterations, 50 line-search iterations, tolerance 1e-12), and, as a yardstick for how
+sensitive those scores are, against the converged solve of gains moved by one part in a million.
+Figures in RESULTS.md (change 5).
+"""
+
+import numpy as np
+
+from exojax import model, rollout_mujoco, task
+from exojax.experiments.bench import particle_gains
+
+CONVERGED = (100, 50, 1e-12)
+CAPS = [(4, 8), (2, 4), (1, 4)]  # the model's setting first
+
+
+def score(gains, iterations, ls_iterations, tolerance=None):
+    mj_model = model.load_model()
+    mj_model.opt.iterations, mj_model.opt.ls_iterations = iterations, ls_iterations
+    if tolerance is not None:
+        mj_model.opt.tolerance = tolerance
+    return rollout_mujoco.evaluate(task.make_task(mj_model), gains)
+
+
+def report(name, itae, reference):
+    finite = np.isfinite(itae).all(axis=1)
+    worst = (np.abs(itae[finite] - reference[finite]) / reference[finite]).max(axis=1)
+    print(
+        f"{name:>26}: finite {finite.sum():2d}/{len(itae)}, relative to converged: "
+        f"median {np.median(worst):.1e}, max {worst.max():.1e}"
+    )
+
+
+def main():
+    gains = particle_gains(31)
+    reference = score(gains, *CONVERGED)
+    for iterations, ls_iterations in CAPS:
+        itae = score(gains, iterations, ls_iterations)
+        report(f"{iterations} iterations, {ls_iterations} line", itae, reference)
+    report("converged, gains x (1+1e-6)", score(gains * (1 + 1e-6), *CONVERGED), reference)
+
+
+if __name__ == "__main__":
+    main()
