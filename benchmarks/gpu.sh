@@ -83,17 +83,18 @@ precision)
   if [ "${ALL:-0}" = 1 ]; then  # the rest, where there is time
     section default 45 $bench --out /tmp/p1 $v --precision default
     cp /tmp/p1/results.json "$out/p_default.json"
-    section solver 45 $bench --out /tmp/p3 $v --option iterations=2 ls_iterations=4
+    section solver 45 $bench --out /tmp/p3 $v --option iterations=8 ls_iterations=2
     cp /tmp/p3/results.json "$out/p_solver.json"
     section cmdbuf_solver 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p4 $v \
-      --option iterations=2 ls_iterations=4
+      --option iterations=8 ls_iterations=2
     cp /tmp/p4/results.json "$out/p_cmdbuf_solver.json"
   fi
   ;;
 changes)
   # What fits one call when machines are scarce, most telling first: command buffers beside the
   # baseline at the paper's batch, parity at full float32, the MJX tune (30 iterations) with
-  # command buffers, then fewer solver iterations, the GPU's kernel count, default precision.
+  # command buffers, then a converged solver with a short line search (alone and with command
+  # buffers), the GPU's kernel count, default precision.
   cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section highest 45 $bench --out /tmp/c0 $v
@@ -102,12 +103,15 @@ changes)
   cp /tmp/c1/results.json "$out/p_cmdbuf.json"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
-  section tune_mjx_cmdbuf 200 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
+  section tune_mjx_cmdbuf 180 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
     --cpu-batches --tune-backends mjx --tune-iterations 30
   cp /tmp/c2/results.json "$out/v_tune_mjx_cmdbuf.json"
-  section solver 45 $bench --out /tmp/c3 $v --option iterations=2 ls_iterations=4
+  section solver 45 $bench --out /tmp/c3 $v --option iterations=8 ls_iterations=2
   cp /tmp/c3/results.json "$out/p_solver.json"
-  section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
+  section cmdbuf_solver 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c5 $v \
+    --option iterations=8 ls_iterations=2
+  cp /tmp/c5/results.json "$out/p_cmdbuf_solver.json"
+  section step_cost 40 $py -m exojax.experiments.step_cost  # its one line, in the log
   section default 45 $bench --out /tmp/c4 $v --precision default
   cp /tmp/c4/results.json "$out/p_default.json"
   ;;

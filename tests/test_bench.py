@@ -136,6 +136,13 @@ def test_step_cost_counts_what_runs_outside_fusions():
     }
 
 
+def test_step_cost_counts_by_loop_depth():
+    """The loop's body and condition run once a trip (depth 1); the rest once a call."""
+    from exojax.experiments import step_cost
+
+    assert step_cost.hlo_counts_by_loop_depth(HLO) == {0: 6, 1: 2}
+
+
 def test_step_cost_counts_primitives_inside_loops():
     import jax
     import jax.numpy as jnp

@@ -74,15 +74,14 @@ def _callees(line: str, opcode: str) -> list[str]:
     return names
 
 
-def hlo_counts(text: str) -> dict:
-    """Instructions that run as kernels (or library calls) in a compiled HLO module, by opcode:
-    those of ENTRY and of the loop bodies, conditions, branches and calls it reaches; fusion
-    bodies and reducers count as the one instruction that runs them."""
+def _walk(text: str):
+    """(opcode, loop depth) of each instruction that runs as a kernel (or library call): those of
+    ENTRY and of the loop bodies, conditions, branches and calls it reaches, depth counting the
+    while loops around it; fusion bodies and reducers count as the one instruction that runs them."""
     computations, entry = _computations(text)
-    counts: collections.Counter = collections.Counter()
-    seen, todo = set(), [entry]
+    seen, todo = set(), [(entry, 0)]
     while todo:
-        name = todo.pop()
+        name, depth = todo.pop()
         if name in seen or name not in computations:
             continue
         seen.add(name)
@@ -92,9 +91,20 @@ def hlo_counts(text: str) -> dict:
                 continue
             opcode = match.group(1)
             if opcode not in FREE:
-                counts[opcode] += 1
-            todo += _callees(line, opcode)
-    return dict(counts)
+                yield opcode, depth
+            inner = depth + (opcode == "while")
+            todo += [(callee, inner) for callee in _callees(line, opcode)]
+
+
+def hlo_counts(text: str) -> dict:
+    """Instructions that run as kernels in a compiled HLO module, by opcode (see `_walk`)."""
+    return dict(collections.Counter(opcode for opcode, _ in _walk(text)))
+
+
+def hlo_counts_by_loop_depth(text: str) -> dict:
+    """The same instructions by how many while loops enclose them: depth 0 runs once a call,
+    depth 1 once a trip of its loop, depth 2 once a trip of a loop inside that one."""
+    return dict(sorted(collections.Counter(depth for _, depth in _walk(text)).items()))
 
 
 def main(argv=None) -> int:
@@ -119,19 +129,28 @@ def main(argv=None) -> int:
     jaxpr_ops = jaxpr_counts(jax.make_jaxpr(step)(device.mjx_model, device.data0).jaxpr)
     compiled = jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
     kernels = hlo_counts(compiled)
+    by_depth = hlo_counts_by_loop_depth(compiled)
     report = {
         "device": tune.device_name("mjx"),
         "jax_operations": sum(jaxpr_ops.values()),
         "loops": {k: jaxpr_ops[k] for k in ("while", "scan", "cond")},
         "compiled_operations_outside_fusions": sum(kernels.values()),
         "compiled_by_opcode": dict(sorted(kernels.items(), key=lambda kv: -kv[1])),
+        # Depth 1 is the Newton solver's loop (up to opt.iterations trips), depth 2 its line
+        # search (a scan: all opt.ls_iterations trips, every solver iteration).
+        "compiled_by_loop_depth": by_depth,
+        "solver_caps": {
+            "iterations": task.mj_model.opt.iterations,
+            "ls_iterations": task.mj_model.opt.ls_iterations,
+        },
     }
     loops = report["loops"]
     print(
         f"{report['device']}: one physics step is {report['jax_operations']} JAX operations "
         f"({loops['while']} while, {loops['scan']} scan, {loops['cond']} cond), compiled into "
         f"{report['compiled_operations_outside_fusions']} operations that run on their own "
-        f"({kernels.get('fusion', 0)} fusions, {kernels.get('while', 0)} while loops)"
+        f"({kernels.get('fusion', 0)} fusions, {kernels.get('while', 0)} while loops); by loop "
+        f"depth {by_depth}"
     )
     if args.out:
         args.out.write_text(json.dumps(report, indent=2) + "\n")
