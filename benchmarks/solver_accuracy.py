@@ -15,7 +15,8 @@ from exojax import model, rollout_mujoco, task
 from exojax.experiments.bench import particle_gains
 
 CONVERGED = (100, 50, 1e-12)
-CAPS = [(4, 8), (4, 4), (4, 6), (8, 4), (2, 4), (1, 4)]  # the model's setting first
+# The model's setting, the one it had before, then others around them.
+CAPS = [(8, 2), (4, 8), (4, 2), (6, 2), (8, 8), (2, 4), (1, 4)]
 
 
 def score(gains, iterations, ls_iterations, tolerance=None):

@@ -184,14 +184,16 @@ def test_itae_from_traces_equals_evaluate(cycle_task, c_traces, mjx_traces, scor
 
 
 def test_solver_setting_agrees_with_a_tight_one():
-    """The model's Newton setting (4 iterations, 8 line search) matches a tight one on ITAE.
+    """The model's Newton setting (8 iterations, 2 line search) is a converged solve: its ITAE
+    matches a tight one's over the full horizon, for tracking gains and for poor ones.
 
-    Tight: 100 iterations, 50 line-search iterations, tolerance 1e-12. Measured relative
-    difference: 1e-15 over one cycle for every gain set here, at most 7e-4 over the full 8 s
-    horizon (Newton on this small pyramidal-cone problem mostly converges in under 4
-    iterations); the test allows 1e-2.
+    Tight: 100 iterations, 50 line-search iterations, tolerance 1e-12. Measured (C engine, the 8
+    s horizon): at most 4e-7 relative over the benchmark's 31 gain sets; the 4 iterations the
+    model had before missed by up to 0.12 there, which this test's 1e-5 would catch.
     """
-    gains = np.concatenate([GOOD, (0.5 * BASE)[None]])
+    from exojax.experiments.bench import particle_gains
+
+    gains = np.concatenate([GOOD, (0.5 * BASE)[None], particle_gains(6)])
     results = []
     for tight in (False, True):
         mj_model = model.load_model()  # a fresh copy: the session's model must stay untouched
@@ -201,7 +203,7 @@ def test_solver_setting_agrees_with_a_tight_one():
         results.append(rollout_mujoco.evaluate(task.make_task(mj_model), gains))
     default, tight = results
     assert np.isfinite(default).all()
-    np.testing.assert_allclose(default, tight, rtol=1e-2)
+    np.testing.assert_allclose(default, tight, rtol=1e-5)
 
 
 def test_mjx_rollout_traces_its_dot_products_in_full_float32():

@@ -215,7 +215,7 @@ def parser() -> OneLineParser:
         nargs="*",
         default=[],
         metavar="NAME=VALUE",
-        help="MuJoCo model options for a speed variant (e.g. iterations=2 ls_iterations=4), "
+        help="MuJoCo model options for a speed variant (e.g. iterations=4 ls_iterations=8), "
         "applied to the throughput rows; the tune runs its config's model",
     )
     return p
