@@ -3,7 +3,7 @@
 #
 #   bash benchmarks/gpu.sh baseline   # throughput at 30..16384 on both engines, parity, tunes
 #   bash benchmarks/gpu.sh precision  # parity at full float32; command buffers (ALL=1: also XLA's
-#                                     # default precision, fewer solver iterations, both), at 31
+#                                     # default precision, the former solver setting), at 31
 #   bash benchmarks/gpu.sh variants   # unroll, and the MJX tune (30 iterations) with and without
 #                                     # command buffers
 #   bash benchmarks/gpu.sh changes    # the most telling of precision and variants, in one call
@@ -83,18 +83,15 @@ precision)
   if [ "${ALL:-0}" = 1 ]; then  # the rest, where there is time
     section default 45 $bench --out /tmp/p1 $v --precision default
     cp /tmp/p1/results.json "$out/p_default.json"
-    section solver 45 $bench --out /tmp/p3 $v --option iterations=8 ls_iterations=2
-    cp /tmp/p3/results.json "$out/p_solver.json"
-    section cmdbuf_solver 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p4 $v \
-      --option iterations=8 ls_iterations=2
-    cp /tmp/p4/results.json "$out/p_cmdbuf_solver.json"
+    section solver_before 45 $bench --out /tmp/p3 $v --option iterations=4 ls_iterations=8
+    cp /tmp/p3/results.json "$out/p_solver_before.json"
   fi
   ;;
 changes)
   # What fits one call when machines are scarce, most telling first: command buffers beside the
   # baseline at the paper's batch, parity at full float32, the MJX tune (30 iterations) with
-  # command buffers, then a converged solver with a short line search (alone and with command
-  # buffers), the GPU's kernel count, default precision.
+  # command buffers, then the solver setting the model had before (4 iterations, 8 line search),
+  # the GPU's kernel count, default precision.
   cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section highest 45 $bench --out /tmp/c0 $v
@@ -106,12 +103,9 @@ changes)
   section tune_mjx_cmdbuf 180 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
     --cpu-batches --tune-backends mjx --tune-iterations 30
   cp /tmp/c2/results.json "$out/v_tune_mjx_cmdbuf.json"
-  section solver 45 $bench --out /tmp/c3 $v --option iterations=8 ls_iterations=2
-  cp /tmp/c3/results.json "$out/p_solver.json"
-  section cmdbuf_solver 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c5 $v \
-    --option iterations=8 ls_iterations=2
-  cp /tmp/c5/results.json "$out/p_cmdbuf_solver.json"
-  section step_cost 40 $py -m exojax.experiments.step_cost  # its one line, in the log
+  section solver_before 45 $bench --out /tmp/c3 $v --option iterations=4 ls_iterations=8
+  cp /tmp/c3/results.json "$out/p_solver_before.json"
+  section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
   section default 45 $bench --out /tmp/c4 $v --precision default
   cp /tmp/c4/results.json "$out/p_default.json"
   ;;
