@@ -100,7 +100,7 @@ changes)
   cp /tmp/c1/results.json "$out/p_cmdbuf.json"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
-  section tune_mjx_cmdbuf 180 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
+  section tune_mjx_cmdbuf 170 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
     --cpu-batches --tune-backends mjx --tune-iterations 30
   cp /tmp/c2/results.json "$out/v_tune_mjx_cmdbuf.json"
   section solver_before 45 $bench --out /tmp/c3 $v --option iterations=4 ls_iterations=8

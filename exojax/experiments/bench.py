@@ -118,8 +118,15 @@ def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> 
     walls = {}
     for backend in backends:
         run_dir = out / f"tune_{backend}"
+
+        # Every iteration's time in the log, so that a tune cut off by a time limit still tells.
+        def progress(k, total, best, seconds, backend=backend):
+            print(f"tune on {backend}: iteration {k}/{total} took {seconds:.2f} s", flush=True)
+
         start = time.perf_counter()
-        result = tune.run(cfg.override(config, backend=backend), run_dir, force=True)
+        result = tune.run(
+            cfg.override(config, backend=backend), run_dir, force=True, progress=progress
+        )
         total = time.perf_counter() - start
         history = json.loads((run_dir / "history.json").read_text())
         per = history["iteration_s"]
