@@ -21,6 +21,7 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
     sims = batch.Batch(task.mj_model, nsim=n, nthread=nthread)
     qpos, qvel, ctrl, act = (sims.bind(f) for f in ("qpos", "qvel", "ctrl", "act"))
     force = sims.bind("actuator_force") if record else None
+    niter = sims.bind("solver_niter") if record else None
     qpos[:] = task.qpos0
     qvel[:] = task.qvel0
     act[:] = 0.0
@@ -31,6 +32,8 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
     abs_prev, t_prev = np.abs(error), 0.0
     diverged = np.zeros(n, dtype=bool)
     rec = {k: np.zeros((task.steps, n, 6)) for k in ("q", "ctrl", "tau")} if record else None
+    if record:
+        rec["solver_niter"] = np.zeros((task.steps, n), dtype=int)
     with np.errstate(invalid="ignore", over="ignore"):
         for k in range(task.steps):
             t = k * dt
@@ -54,6 +57,7 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
                 diverged[err.ids] = True
             if record:
                 rec["tau"][k] = force[:, adr.actuator]
+                rec["solver_niter"][k] = niter.max(axis=-1)  # the slowest island
     score = np.where(diverged[:, None], np.inf, metrics.per_kind(itae))
     return score, rec
 
@@ -70,6 +74,11 @@ def evaluate(task: Task, gains: np.ndarray, nthread: int = 0) -> np.ndarray:
         (P, 3) ITAE, left and right summed; +inf where the particle diverged.
     """
     return _run(task, gains, nthread, record=False)[0]
+
+
+def solver_iterations(task: Task, gains: np.ndarray) -> np.ndarray:
+    """(T, P) Newton iterations each simulation's constraint solve took at each step."""
+    return _run(task, gains, nthread=0, record=True)[1]["solver_niter"]
 
 
 def traces(task: Task, gains: np.ndarray) -> dict:

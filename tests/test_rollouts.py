@@ -206,6 +206,14 @@ def test_solver_setting_agrees_with_a_tight_one():
     np.testing.assert_allclose(default, tight, rtol=1e-5)
 
 
+def test_solver_iterations_are_counted_each_step_within_the_cap(cycle_task):
+    """Newton iterations per step and simulation: some where the feet touch, never over the
+    model's cap."""
+    counts = rollout_mujoco.solver_iterations(cycle_task, GOOD)
+    assert counts.shape == (cycle_task.steps, len(GOOD))
+    assert counts.min() >= 0 and 0 < counts.max() <= cycle_task.mj_model.opt.iterations
+
+
 def test_mjx_rollout_traces_its_dot_products_in_full_float32():
     """Every dot product of the MJX rollout is traced at HIGHEST precision, so that a GPU may
     not run them in TF32 (at XLA's default an H200 missed the C engine by up to 3e-5, a
