@@ -18,7 +18,7 @@ from exojax.experiments.bench import particle_gains
 
 CONVERGED = (100, 50, 1e-12)
 # The model's setting, the one it had before, then others around them.
-CAPS = [(8, 2), (4, 8), (4, 2), (6, 2), (8, 8), (2, 4), (1, 4)]
+CAPS = [(8, 4), (4, 8), (4, 4), (8, 2), (6, 4), (2, 4)]
 
 
 def _task(iterations, ls_iterations, tolerance=None):

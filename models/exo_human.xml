@@ -4,10 +4,10 @@
      for another subject. Sagittal plane: x forward, z up, hinges about y. Angles in radians. -->
 <mujoco model="exo_human">
   <compiler angle="radian" autolimits="true"/>
-  <!-- Newton, capped where it still converges (a test checks it against a tight setting); a
-       short line search, since MJX runs every line-search trip of every solver iteration. -->
+  <!-- Newton capped where it still converges (a test checks it against a tight setting); the
+       line search as short as MJX's parity allows, since MJX runs all its trips every iteration. -->
   <option timestep="0.002" integrator="implicitfast" solver="Newton" iterations="8"
-          ls_iterations="2" cone="pyramidal"/>
+          ls_iterations="4" cone="pyramidal"/>
   <visual>
     <global offwidth="1280" offheight="720"/>
     <quality shadowsize="2048"/>

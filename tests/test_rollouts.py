@@ -184,12 +184,13 @@ def test_itae_from_traces_equals_evaluate(cycle_task, c_traces, mjx_traces, scor
 
 
 def test_solver_setting_agrees_with_a_tight_one():
-    """The model's Newton setting (8 iterations, 2 line search) is a converged solve: its ITAE
+    """The model's Newton setting (8 iterations, 4 line search) is a converged solve: its ITAE
     matches a tight one's over the full horizon, for tracking gains and for poor ones.
 
     Tight: 100 iterations, 50 line-search iterations, tolerance 1e-12. Measured (C engine, the 8
-    s horizon): at most 4e-7 relative over the benchmark's 31 gain sets; the 4 iterations the
-    model had before missed by up to 0.12 there, which this test's 1e-5 would catch.
+    s horizon): at most 2.2e-7 relative over the benchmark's 31 gain sets; the 4 iterations the
+    model had before missed by up to 0.12 there, and by 0.12 on these gains, which this test's
+    1e-5 catches.
     """
     from exojax.experiments.bench import particle_gains
 
