@@ -60,6 +60,10 @@ def test_parity_command_writes_its_figures_and_refuses_bad_sizes(tmp_path, capsy
     assert parity.main(["--particles", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--particles" in err[0], err
+    assert parity.main(["--option", "iterations=0", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "iterations" in err[0], err
+    assert json.loads(out.read_text()) == report  # the refused run left the figures alone
 
 
 def test_tune_timing_records_the_parts_of_a_shortened_tune(tmp_path):

@@ -1,9 +1,12 @@
 """MJX against the C engine on this machine's JAX device: ITAE per particle and joint.
 
     python -m exojax.experiments.parity [--steps 1000] [--particles 8] [--out FILE]
+                                        [--option NAME=VALUE ...]
 
 The C engine runs in float64; MJX in JAX's default precision (float32). Prints the largest
-relative ITAE difference and writes the figures as JSON when --out is given.
+relative ITAE difference and writes the figures as JSON when --out is given. `--option` sets
+solver options on both engines' model first (as `bench --option` does), to check a speed
+variant's parity.
 """
 
 from __future__ import annotations
@@ -16,8 +19,14 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax import rollout_mujoco
-from exojax.args import OneLineParser, int_at_least, parse_with_output_file, positive_int
-from exojax.experiments.bench import particle_gains
+from exojax.args import (
+    OneLineParser,
+    UsageError,
+    int_at_least,
+    parse_with_output_file,
+    positive_int,
+)
+from exojax.experiments.bench import particle_gains, set_options
 
 
 def main(argv=None) -> int:
@@ -27,6 +36,7 @@ def main(argv=None) -> int:
     )
     p.add_argument("--particles", type=positive_int("--particles"), default=8)
     p.add_argument("--out", type=pathlib.Path)
+    p.add_argument("--option", nargs="*", default=[], metavar="NAME=VALUE")
     args = parse_with_output_file(p, argv, "parity")
     if args is None:
         return 2
@@ -34,6 +44,11 @@ def main(argv=None) -> int:
     from exojax import rollout_mjx, tune  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=args.steps))
+    try:
+        set_options(task.mj_model.opt, args.option)
+    except UsageError as err:
+        print(f"exojax parity: error: {err}", file=sys.stderr)
+        return 2
     gains = particle_gains(args.particles, seed=1)
     c_engine = rollout_mujoco.evaluate(task, gains)
     mjx = rollout_mjx.evaluate(task, gains.astype(np.float32))
@@ -42,6 +57,7 @@ def main(argv=None) -> int:
         "device": tune.device_name("mjx"),
         "steps": task.steps,
         "particles": args.particles,
+        "options": args.option,
         "max_relative_itae_difference": float(rel.max()),
         "per_joint_max": rel.max(axis=0).tolist(),
         "itae_c_engine": c_engine.tolist(),
