@@ -75,9 +75,10 @@ def _callees(line: str, opcode: str) -> list[str]:
 
 
 def _walk(text: str):
-    """(opcode, loop depth) of each instruction that runs as a kernel (or library call): those of
-    ENTRY and of the loop bodies, conditions, branches and calls it reaches, depth counting the
-    while loops around it; fusion bodies and reducers count as the one instruction that runs them."""
+    """(opcode, loop depth) of each instruction that runs as a kernel (or library call): those
+    of ENTRY and of the loop bodies, conditions, branches and calls it reaches, depth counting
+    the while loops around it; fusion bodies and reducers count as the one instruction that
+    runs them."""
     computations, entry = _computations(text)
     seen, todo = set(), [(entry, 0)]
     while todo:
