@@ -3,7 +3,7 @@
     python -m exojax.experiments.parity [--steps 1000] [--particles 8] [--out FILE]
                                         [--option NAME=VALUE ...]
 
-The C engine runs in float64; MJX in JAX's default precision (float32). Prints the largest
+The C engine runs in float64, MJX in float32 (dot products at MATMUL_PRECISION). Prints the largest
 relative ITAE difference and writes the figures as JSON when --out is given. `--option` sets
 solver options on both engines' model first (as `bench --option` does), to check a speed
 variant's parity.
