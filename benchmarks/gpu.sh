@@ -39,6 +39,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=c
 $py -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__)" \
   2>&1 | tail -1 | tee -a "$log"
 bench="$py -m exojax.experiments.bench"
+# Command buffers (CUDA graphs) for the loops too, so that their trips run on the device.
+cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
 
 case $stage in
 baseline)
@@ -56,7 +58,6 @@ variants)
   # Unroll at the paper's batch beside its baseline, and the MJX tune, shortened to 30 of its
   # 150 iterations so that it fits a call (Z-N, compile and steady iterations are recorded
   # apart), with and without command buffers.
-  cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 --cpu-batches --repeats 1 --no-tune"
   section base 45 $bench --out /tmp/v0 $v
   cp /tmp/v0/results.json "$out/v_base.json"
@@ -71,7 +72,6 @@ variants)
 precision)
   # The parity fix and the two cheapest speed changes at the paper's batch, each beside a
   # baseline in this call (one repeat each, to keep the call short).
-  cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
@@ -92,7 +92,6 @@ changes)
   # baseline at the paper's batch, parity at full float32, the MJX tune (30 iterations) with
   # command buffers, then the solver setting the model had before (4 iterations, 8 line search),
   # the GPU's kernel count, default precision.
-  cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section highest 45 $bench --out /tmp/c0 $v
   cp /tmp/c0/results.json "$out/p_highest.json"

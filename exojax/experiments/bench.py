@@ -11,6 +11,7 @@ Writes DIR/results.json and DIR/throughput.png.
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import json
 import os
@@ -217,45 +218,57 @@ def parser() -> OneLineParser:
         type=positive_int("--tune-iterations"),
         help="fewer iterations than the config's, to time a tune too long to run whole",
     )
-    p.add_argument(
-        "--option",
-        nargs="*",
-        default=[],
-        metavar="NAME=VALUE",
-        help="MuJoCo model options for a speed variant (e.g. iterations=4 ls_iterations=8), "
-        "applied to the throughput rows; the tune runs its config's model",
-    )
+    option_argument(p)  # applied to the throughput rows; the tune runs its config's model
     return p
 
 
-# The solver's options, the ones a speed variant changes, and the least each may be: others
-# (the timestep, say) would change the task the rows are compared on.
+# The solver's options, the ones a speed variant changes, with their type and the least each
+# may be: others (the timestep, say) would change the task the rows are compared on.
 SOLVER_OPTIONS = {
-    "iterations": 1,
-    "ls_iterations": 1,
-    "tolerance": 0.0,
-    "ls_tolerance": 0.0,
-    "noslip_iterations": 0,
-    "noslip_tolerance": 0.0,
+    "iterations": (int, 1),
+    "ls_iterations": (int, 1),
+    "tolerance": (float, 0.0),
+    "ls_tolerance": (float, 0.0),
+    "noslip_iterations": (int, 0),
+    "noslip_tolerance": (float, 0.0),
 }
 
 
-def set_options(opt, options: list[str]) -> None:
-    """`NAME=VALUE` solver options onto `mj_model.opt`, each checked, one line for a bad one."""
-    for option in options:
-        name, sep, text = option.partition("=")
-        if not sep or name not in SOLVER_OPTIONS:
-            raise UsageError(
-                f"--option {option!r}: NAME=VALUE with NAME one of {', '.join(SOLVER_OPTIONS)}"
-            )
-        kind, least = type(getattr(opt, name)), SOLVER_OPTIONS[name]
-        try:
-            value = kind(text)
-        except ValueError:
-            raise UsageError(f"--option {name} must be {kind.__name__}, got {text!r}") from None
-        if not value >= least:
-            raise UsageError(f"--option {name} must be at least {least}, got {text!r}")
+def solver_option(text: str) -> tuple[str, int | float]:
+    """An argparse type: `NAME=VALUE`, a solver option checked while the arguments are read."""
+    name, sep, value_text = text.partition("=")
+    if not sep or name not in SOLVER_OPTIONS:
+        raise argparse.ArgumentTypeError(
+            f"--option {text!r}: NAME=VALUE with NAME one of {', '.join(SOLVER_OPTIONS)}"
+        )
+    kind, least = SOLVER_OPTIONS[name]
+    try:
+        value = kind(value_text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--option {name} must be {kind.__name__}, got {value_text!r}"
+        ) from None
+    if not value >= least:
+        raise argparse.ArgumentTypeError(f"--option {name} must be at least {least}, got {text!r}")
+    return name, value
+
+
+def set_options(opt, options: list[tuple[str, int | float]]) -> list[str]:
+    """Checked solver options onto `mj_model.opt`; returns them as `NAME=VALUE` for the record."""
+    for name, value in options:
         setattr(opt, name, value)
+    return [f"{name}={value}" for name, value in options]
+
+
+def option_argument(p) -> None:
+    p.add_argument(
+        "--option",
+        type=solver_option,
+        nargs="*",
+        default=[],
+        metavar="NAME=VALUE",
+        help="solver options for a speed variant (e.g. iterations=4 ls_iterations=8)",
+    )
 
 
 def main(argv=None) -> int:
@@ -285,7 +298,7 @@ def _main(argv) -> int:
     if args.steps:
         config = cfg.override(config, steps=args.steps)
     task = cfg.build_task(config)
-    set_options(task.mj_model.opt, args.option)
+    options = set_options(task.mj_model.opt, args.option)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         probe = args.out / ".bench-probe"
@@ -305,7 +318,7 @@ def _main(argv) -> int:
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
         },
         "steps": task.steps,
-        "throughput_model_options": args.option,
+        "throughput_model_options": options,
         "rows": [],
     }
     rows: list[dict] = []

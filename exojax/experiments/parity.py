@@ -19,14 +19,8 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax import rollout_mujoco
-from exojax.args import (
-    OneLineParser,
-    UsageError,
-    int_at_least,
-    parse_with_output_file,
-    positive_int,
-)
-from exojax.experiments.bench import particle_gains, set_options
+from exojax.args import OneLineParser, int_at_least, parse_with_output_file, positive_int
+from exojax.experiments.bench import option_argument, particle_gains, set_options
 
 
 def main(argv=None) -> int:
@@ -36,7 +30,7 @@ def main(argv=None) -> int:
     )
     p.add_argument("--particles", type=positive_int("--particles"), default=8)
     p.add_argument("--out", type=pathlib.Path)
-    p.add_argument("--option", nargs="*", default=[], metavar="NAME=VALUE")
+    option_argument(p)
     args = parse_with_output_file(p, argv, "parity")
     if args is None:
         return 2
@@ -44,11 +38,7 @@ def main(argv=None) -> int:
     from exojax import rollout_mjx, tune  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=args.steps))
-    try:
-        set_options(task.mj_model.opt, args.option)
-    except UsageError as err:
-        print(f"exojax parity: error: {err}", file=sys.stderr)
-        return 2
+    options = set_options(task.mj_model.opt, args.option)
     gains = particle_gains(args.particles, seed=1)
     c_engine = rollout_mujoco.evaluate(task, gains)
     mjx = rollout_mjx.evaluate(task, gains.astype(np.float32))
@@ -57,7 +47,7 @@ def main(argv=None) -> int:
         "device": tune.device_name("mjx"),
         "steps": task.steps,
         "particles": args.particles,
-        "options": args.option,
+        "options": options,
         "max_relative_itae_difference": float(rel.max()),
         "per_joint_max": rel.max(axis=0).tolist(),
         "itae_c_engine": c_engine.tolist(),
