@@ -7,6 +7,7 @@
 #   bash benchmarks/gpu.sh variants   # unroll, and the MJX tune (30 iterations) with and without
 #                                     # command buffers
 #   bash benchmarks/gpu.sh changes    # the most telling of precision and variants, in one call
+#   CMDBUF=1 bash benchmarks/gpu.sh baseline   # any stage with command buffers for the loops
 #
 # Meant for a fresh GPU machine whose Python 3.12 has JAX for CUDA but no MuJoCo: wheels in .whl/
 # are installed to /tmp/site first. To fetch them, on any machine:
@@ -41,6 +42,11 @@ $py -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco
 bench="$py -m exojax.experiments.bench"
 # Command buffers (CUDA graphs) for the loops too, so that their trips run on the device.
 cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+# CMDBUF=1 runs the whole stage with them.
+if [ "${CMDBUF:-0}" = 1 ]; then
+  export XLA_FLAGS="${XLA_FLAGS:-} $cmdbuf"
+  echo "XLA_FLAGS=$XLA_FLAGS" | tee -a "$log"
+fi
 
 case $stage in
 baseline)
