@@ -1,0 +1,61 @@
+"""What the integrator changes: ITAE on the C engine and the compiled MJX step's size.
+
+    python benchmarks/integrator_choice.py
+
+Scores the benchmark's 31 gain sets over the paper's horizon under each integrator, against the
+model's `implicitfast`, and counts the operations of one compiled MJX step by loop depth as
+`exojax.experiments.step_cost` does. Figures in RESULTS.md (change 7).
+"""
+
+import jax
+import mujoco
+import numpy as np
+
+from exojax import config as cfg
+from exojax import model, rollout_mjx, rollout_mujoco, task
+from exojax.experiments.bench import particle_gains
+from exojax.experiments.step_cost import hlo_counts_by_loop_depth
+
+INTEGRATORS = {
+    "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+    "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+    "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+}
+
+
+def itae_under(integrator, gains):
+    mj_model = model.load_model()
+    mj_model.opt.integrator = integrator
+    return rollout_mujoco.evaluate(task.make_task(mj_model), gains)
+
+
+def compiled_step_by_depth(integrator):
+    short = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
+    short.mj_model.opt.integrator = integrator
+    device = rollout_mjx.put(short)
+
+    def step(mjx_model, data):
+        with jax.default_matmul_precision(rollout_mjx.MATMUL_PRECISION):
+            return rollout_mjx.mjx.step(mjx_model, data)
+
+    compiled = jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
+    return hlo_counts_by_loop_depth(compiled)
+
+
+def main():
+    gains = particle_gains(31)
+    reference = itae_under(INTEGRATORS["implicitfast"], gains)
+    for name, integrator in INTEGRATORS.items():
+        itae = itae_under(integrator, gains)
+        finite = np.isfinite(itae).all(axis=1) & np.isfinite(reference).all(axis=1)
+        worst = (np.abs(itae[finite] - reference[finite]) / reference[finite]).max(axis=1)
+        # MJX steps Euler, RK4 and implicitfast only.
+        depth = compiled_step_by_depth(integrator) if name != "implicit" else "-"
+        print(
+            f"{name:>12}: finite {finite.sum()}/{len(itae)}, relative to implicitfast: median "
+            f"{np.median(worst):.1e}, max {worst.max():.1e}; MJX step by loop depth {depth}"
+        )
+
+
+if __name__ == "__main__":
+    main()
