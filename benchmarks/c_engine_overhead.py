@@ -1,0 +1,62 @@
+"""Where a C-engine step's time goes: the physics, and the NumPy work between steps.
+
+    python benchmarks/c_engine_overhead.py
+
+For one simulation on one thread and 31 on every core, the time per step of a full-horizon
+rollout (`rollout_mujoco.evaluate`), of `mujoco.batch` stepping alone, and of the rollout with
+its physics step made a no-op (the PID law, the ITAE sum and the checks alone), each the median
+of five. Figures in RESULTS.md (change 8).
+"""
+
+import functools
+import os
+import time
+
+import numpy as np
+from mujoco import batch
+
+from exojax import model, rollout_mujoco, task
+from exojax.experiments.bench import particle_gains
+
+REPEATS = 5
+
+
+def per_step_us(run, steps):
+    times = []
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return 1e6 * float(np.median(times)) / steps
+
+
+def physics_alone(the_task, n, nthread):
+    sims = batch.Batch(the_task.mj_model, nsim=n, nthread=nthread)
+    sims.bind("qpos")[:] = the_task.qpos0
+    sims.bind("qvel")[:] = the_task.qvel0
+    for _ in range(the_task.steps):
+        sims.step(None)
+
+
+def main():
+    the_task = task.make_task(model.load_model())
+    steps = the_task.steps
+    for n, nthread in ((1, 1), (31, os.cpu_count())):
+        gains = particle_gains(31)[:n]
+        rollout = functools.partial(rollout_mujoco.evaluate, the_task, gains, nthread)
+        rollout_us = per_step_us(rollout, steps)
+        physics_us = per_step_us(functools.partial(physics_alone, the_task, n, nthread), steps)
+        real_step = batch.Batch.step
+        batch.Batch.step = lambda self, ids=None: None
+        try:
+            between_us = per_step_us(rollout, steps)
+        finally:
+            batch.Batch.step = real_step
+        print(
+            f"{n:2d} simulations, {nthread} threads: rollout {rollout_us:.1f} us a step, physics "
+            f"alone {physics_us:.1f}, the work between steps alone {between_us:.1f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
