@@ -7,14 +7,13 @@ model's `implicitfast`, and counts the operations of one compiled MJX step by lo
 `exojax.experiments.step_cost` does. Figures in RESULTS.md (change 7).
 """
 
-import jax
 import mujoco
 import numpy as np
 
 from exojax import config as cfg
-from exojax import model, rollout_mjx, rollout_mujoco, task
+from exojax import model, rollout_mujoco, task
 from exojax.experiments.bench import particle_gains
-from exojax.experiments.step_cost import hlo_counts_by_loop_depth
+from exojax.experiments.step_cost import hlo_counts_by_loop_depth, traced_step
 
 INTEGRATORS = {
     "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
@@ -32,14 +31,7 @@ def itae_under(integrator, gains):
 def compiled_step_by_depth(integrator):
     short = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
     short.mj_model.opt.integrator = integrator
-    device = rollout_mjx.put(short)
-
-    def step(mjx_model, data):
-        with jax.default_matmul_precision(rollout_mjx.MATMUL_PRECISION):
-            return rollout_mjx.mjx.step(mjx_model, data)
-
-    compiled = jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
-    return hlo_counts_by_loop_depth(compiled)
+    return hlo_counts_by_loop_depth(traced_step(short)[1])
 
 
 def main():

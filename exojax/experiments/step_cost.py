@@ -108,27 +108,36 @@ def hlo_counts_by_loop_depth(text: str) -> dict:
     return dict(sorted(collections.Counter(depth for _, depth in _walk(text)).items()))
 
 
+def traced_step(task):
+    """One `mjx.step` of the task's model as the rollouts run it: (its jaxpr, the text of its
+    compiled HLO module)."""
+    import jax  # noqa: PLC0415
+
+    from exojax import rollout_mjx  # noqa: PLC0415
+
+    device = rollout_mjx.put(task)
+
+    def step(model, data):
+        with jax.default_matmul_precision(rollout_mjx.MATMUL_PRECISION):
+            return rollout_mjx.mjx.step(model, data)
+
+    jaxpr = jax.make_jaxpr(step)(device.mjx_model, device.data0).jaxpr
+    return jaxpr, jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
+
+
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m exojax.experiments.step_cost")
     p.add_argument("--out", type=pathlib.Path)
     args = parse_with_output_file(p, argv, "step_cost")
     if args is None:
         return 2
-    import jax  # noqa: PLC0415
 
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import rollout_mjx, tune  # noqa: PLC0415
+    from exojax import tune  # noqa: PLC0415
 
-    mjx = rollout_mjx.mjx
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
-    device = rollout_mjx.put(task)
-
-    def step(model, data):
-        with jax.default_matmul_precision(rollout_mjx.MATMUL_PRECISION):
-            return mjx.step(model, data)
-
-    jaxpr_ops = jaxpr_counts(jax.make_jaxpr(step)(device.mjx_model, device.data0).jaxpr)
-    compiled = jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
+    jaxpr, compiled = traced_step(task)
+    jaxpr_ops = jaxpr_counts(jaxpr)
     kernels = hlo_counts(compiled)
     by_depth = hlo_counts_by_loop_depth(compiled)
     report = {
