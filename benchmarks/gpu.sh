@@ -7,7 +7,7 @@
 #   bash benchmarks/gpu.sh variants   # unroll, and the MJX tune (30 iterations) with and without
 #                                     # command buffers
 #   bash benchmarks/gpu.sh changes    # the most telling of precision and variants, in one call
-#   CMDBUF=1 bash benchmarks/gpu.sh baseline   # any stage with command buffers for the loops
+#   CMDBUF=1 bash benchmarks/gpu.sh baseline   # the baseline with command buffers for the loops
 #
 # Meant for a fresh GPU machine whose Python 3.12 has JAX for CUDA but no MuJoCo: wheels in .whl/
 # are installed to /tmp/site first. To fetch them, on any machine:
@@ -18,6 +18,10 @@
 # $OUT (or runs/gpu when OUT is unset) as each section ends.
 set -u
 stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants|precision|changes}
+if [ "${CMDBUF:-0}" = 1 ] && [ "$stage" != baseline ]; then
+  echo "CMDBUF=1 is for the baseline: $stage times command buffers beside a run without" >&2
+  exit 2
+fi
 out=${OUT:-runs/gpu}
 mkdir -p "$out"
 if [ -d .whl ]; then
@@ -42,7 +46,7 @@ $py -c "import jax, mujoco; print('jax', jax.__version__, jax.devices(), 'mujoco
 bench="$py -m exojax.experiments.bench"
 # Command buffers (CUDA graphs) for the loops too, so that their trips run on the device.
 cmdbuf=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
-# CMDBUF=1 runs the whole stage with them.
+# CMDBUF=1 runs the baseline with them; the other stages time them beside a run without.
 if [ "${CMDBUF:-0}" = 1 ]; then
   export XLA_FLAGS="${XLA_FLAGS:-} $cmdbuf"
   echo "XLA_FLAGS=$XLA_FLAGS" | tee -a "$log"
