@@ -5,17 +5,18 @@
 For one simulation on one thread and 31 on every core, the time per step of a full-horizon
 rollout (`rollout_mujoco.evaluate`), of `mujoco.batch` stepping alone, and of the rollout with
 its physics step made a no-op (the PID law, the ITAE sum and the checks alone), each the median
-of five. Figures in RESULTS.md (change 8).
+of five; and one call of the PID law alone for 31 simulations. Figures in RESULTS.md (change 8).
 """
 
 import functools
 import os
 import time
+import timeit
 
 import numpy as np
 from mujoco import batch
 
-from exojax import model, rollout_mujoco, task
+from exojax import model, pid, rollout_mujoco, task
 from exojax.experiments.bench import particle_gains
 
 REPEATS = 5
@@ -38,6 +39,19 @@ def physics_alone(the_task, n, nthread):
         sims.step(None)
 
 
+def pid_law_us(the_task, n):
+    """One call of the PID law on n simulations' six joints, as the rollout makes it."""
+    gains = pid.per_actuator(particle_gains(31)[:n])
+    error = np.full((n, 6), 0.01)
+    state = pid.init(error)
+    limit, control = the_task.adr.torque_limit, the_task.control
+
+    def call():
+        pid.step(state, error, gains, limit, the_task.dt, control.derivative_tau)
+
+    return 1e6 * min(timeit.repeat(call, number=2000, repeat=REPEATS)) / 2000
+
+
 def main():
     the_task = task.make_task(model.load_model())
     steps = the_task.steps
@@ -56,6 +70,7 @@ def main():
             f"{n:2d} simulations, {nthread} threads: rollout {rollout_us:.1f} us a step, physics "
             f"alone {physics_us:.1f}, the work between steps alone {between_us:.1f}"
         )
+    print(f"the PID law alone, 31 simulations: {pid_law_us(the_task, 31):.1f} us a call")
 
 
 if __name__ == "__main__":
