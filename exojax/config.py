@@ -9,6 +9,7 @@ with one line naming the key, never a silent default.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
 import pathlib
 import tomllib
@@ -17,6 +18,9 @@ import typing
 from exojax import anthropometry, model, swarm, task, trajectory, zn
 
 BACKENDS = ("auto", "mjx", "mujoco")
+# MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
+# (MuJoCo Warp's own CUDA kernels; needs the optional warp-lang package, and runs on the CPU too).
+MJX_IMPLS = ("jax", "warp")
 
 
 class ConfigError(ValueError):
@@ -32,6 +36,7 @@ class RunConfig:
     seed: int = 0
     backend: str = "auto"
     steps: int = 0  # physics steps of the horizon; 0 takes the gait's cycles
+    mjx_impl: str = "jax"  # the physics MJX runs, where the backend is MJX
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +47,12 @@ class Config:
     control: task.ControlConfig = task.ControlConfig()
     swarm: swarm.SwarmConfig = swarm.SwarmConfig()
     zn: zn.ZNConfig = zn.ZNConfig()
+
+
+def require_mjx_impl(impl: str) -> None:
+    """A missing optional package as one line, before anything runs."""
+    if impl == "warp" and importlib.util.find_spec("warp") is None:
+        raise ConfigError("MJX's warp implementation needs warp-lang: pip install warp-lang")
 
 
 def default_config() -> Config:
@@ -84,6 +95,10 @@ def validate(config: Config) -> Config:
         (config.run.mode in swarm.MODES, f"run.mode must be one of {', '.join(swarm.MODES)}"),
         (config.run.backend in BACKENDS, f"run.backend must be one of {', '.join(BACKENDS)}"),
         (config.run.steps >= 0, "run.steps must be 0 (whole gait) or more"),
+        (
+            config.run.mjx_impl in MJX_IMPLS,
+            f"run.mjx_impl must be one of {', '.join(MJX_IMPLS)}",
+        ),
         (
             config.subject.height > 0 and config.subject.mass > 0,
             "subject.height and subject.mass must be positive",
@@ -156,7 +171,7 @@ def to_dict(config: Config) -> dict:
 def override(config: Config, **changes) -> Config:
     """Command-line overrides: `override(c, particles=8)`; None leaves a field as it is."""
     swarm_keys = {"particles", "iterations", "method"}
-    run_keys = {"seed", "backend", "mode", "steps"}
+    run_keys = {"seed", "backend", "mode", "steps", "mjx_impl"}
     sw = {k: v for k, v in changes.items() if k in swarm_keys and v is not None}
     rn = {k: v for k, v in changes.items() if k in run_keys and v is not None}
     unknown = set(changes) - swarm_keys - run_keys

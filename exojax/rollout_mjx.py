@@ -12,9 +12,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 from exojax import metrics, pid
+from exojax.config import MJX_IMPLS
 from exojax.task import Task
 
 with contextlib.redirect_stdout(io.StringIO()):
@@ -32,12 +34,59 @@ class Device(NamedTuple):
     limit: jax.Array  # (6,)
 
 
-def put(task: Task) -> Device:
-    """Move the task to the default JAX device, once."""
-    mjx_model = mjx.put_model(task.mj_model)
-    data0 = mjx.make_data(mjx_model).replace(
-        qpos=jnp.asarray(task.qpos0), qvel=jnp.asarray(task.qvel0)
+def contacts_per_world(mj_model) -> int:
+    """The most contacts one simulation of `mj_model` can have at once.
+
+    MuJoCo Warp allocates its contact buffer once for all simulations of a batch and drops
+    contacts beyond it, so this bound must hold exactly, not on average. It does for models whose
+    collisions are all explicit pairs of a sphere with a plane (one contact each), as here.
+    """
+    dynamic = (mj_model.geom_contype != 0) | (mj_model.geom_conaffinity != 0)
+    sphere, plane = mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_PLANE
+    pair_types = {
+        frozenset(mj_model.geom_type[[g1, g2]].tolist())
+        for g1, g2 in zip(mj_model.pair_geom1, mj_model.pair_geom2, strict=True)
+    }
+    if dynamic.any() or not pair_types <= {frozenset((sphere, plane))}:
+        raise ValueError("the warp implementation needs collisions as sphere-plane pairs only")
+    return mj_model.npair
+
+
+def constraint_rows(mj_model) -> int:
+    """The most constraint rows one simulation can have: contacts, joint limits, dry friction
+    and equalities (6 rows at most each), so that MuJoCo Warp's per-simulation buffer suffices."""
+    dim = int(mj_model.pair_dim.max(initial=1))
+    pyramidal = mj_model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    per_contact = max(1, 2 * (dim - 1)) if pyramidal else dim
+    return (
+        per_contact * contacts_per_world(mj_model)
+        + int(mj_model.jnt_limited.sum())
+        + int((mj_model.dof_frictionloss > 0).sum())
+        + 6 * mj_model.neq
     )
+
+
+def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
+    """Move the task to the default JAX device, once.
+
+    `impl` is one of `exojax.config.MJX_IMPLS`; "warp" sizes its buffers for `batch`
+    simulations a call (required there).
+    """
+    if impl not in MJX_IMPLS:
+        raise ValueError(f"impl must be one of {', '.join(MJX_IMPLS)}, got {impl!r}")
+    if impl == "jax":
+        mjx_model = mjx.put_model(task.mj_model)
+        data0 = mjx.make_data(mjx_model)
+    else:
+        if batch is None:
+            raise ValueError("the warp implementation needs the batch size")
+        mj_model = task.mj_model
+        contacts = contacts_per_world(mj_model)
+        mjx_model = mjx.put_model(mj_model, impl="warp")
+        data0 = mjx.make_data(
+            mj_model, impl="warp", naconmax=contacts * batch, njmax=constraint_rows(mj_model)
+        )
+    data0 = data0.replace(qpos=jnp.asarray(task.qpos0), qvel=jnp.asarray(task.qvel0))
     return Device(
         mjx_model,
         data0,

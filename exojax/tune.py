@@ -83,7 +83,8 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
     if backend == "mjx":
         from exojax import rollout_mjx  # noqa: PLC0415  (MJX loads only where it runs)
 
-        device = rollout_mjx.put(task)
+        batch = rollouts_per_iteration(mode, swarm_config.particles)
+        device = rollout_mjx.put(task, config.run.mjx_impl, batch)
         rollout = jax.vmap(rollout_mjx.make_rollout(task), in_axes=(None, 0))
 
         @jax.jit
@@ -161,6 +162,8 @@ def run(
     task = cfg.build_task(config)
     choice = choose_backend(config, task.steps, run_dir.started_backend(out) if resume else None)
     backend = choice.backend
+    if backend == "mjx":
+        cfg.require_mjx_impl(config.run.mjx_impl)
     run_dir.prepare(out, config, choice, resume, force)
     started = time.perf_counter()
     mode, swarm_config = config.run.mode, config.swarm

@@ -125,6 +125,7 @@ def test_evaluate_writes_metrics_and_traces(tmp_path):
         ("[swarm]\niterations = -3\n", "at least 1"),
         ("[swarm]\nmethod = 'ga'\n", "swarm.method"),
         ("[run]\nbackend = 'tpu'\n", "run.backend"),
+        ("[run]\nmjx_impl = 'cuda'\n", "run.mjx_impl must be one of jax, warp"),
         ("[gait]\nperiod = true\n", "gait.period must be float"),
     ],
 )
@@ -200,3 +201,32 @@ def test_module_entry_point_prints_no_traceback(tmp_path):
     assert proc.stderr.strip().count("\n") == 0
     assert "Traceback" not in proc.stderr
     assert proc.stdout == ""
+
+
+def test_warp_without_warp_lang_is_one_line_and_leaves_run_untouched(tmp_path, capsys, monkeypatch):
+    """MJX's warp implementation is optional: asking for it without warp-lang is one line, exit
+    2, before the run directory is touched; the benchmark and the parity check say the same."""
+    import importlib.util
+
+    from exojax.experiments import bench, parity
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "warp" else find_spec(name, *a),
+    )
+    config = tmp_path / "warp.toml"
+    config.write_text('[run]\nbackend = "mjx"\nmjx_impl = "warp"\n')
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    before = _tree_digest(run)
+    argv = ["tune", "--config", str(config), "--out", str(run), "--force"]
+    assert "pip install warp-lang" in _one_line_exit_2(capsys, argv)
+    assert _tree_digest(run) == before
+    assert bench.main(["--out", str(tmp_path / "b"), "--impl", "warp"]) == 2
+    assert parity.main(["--impl", "warp"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all("pip install warp-lang" in line for line in err), err
+    assert not (tmp_path / "b" / "results.json").exists()

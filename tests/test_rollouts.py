@@ -236,3 +236,50 @@ def test_mjx_rollout_traces_its_dot_products_in_full_float32():
         # Every dot carries the asked precision: none left at None ("whatever XLA likes").
         assert len(found) == jaxpr.count("dot_general[") > 0, (asked, len(found))
         assert set(found) == {traced}, (asked, set(found))
+
+
+def test_warp_buffers_hold_every_contact_and_constraint_row(cycle_task):
+    """MuJoCo Warp drops what its buffers cannot hold, so their sizes are bounds, checked here
+    against the C engine over the cycle: 4 foot spheres on the floor, 4 rows each (pyramidal,
+    condim 3), plus the 6 joint limits."""
+    mj_model = cycle_task.mj_model
+    assert rollout_mjx.contacts_per_world(mj_model) == 4
+    assert rollout_mjx.constraint_rows(mj_model) == 4 * 4 + 6
+    for gains in (*GOOD, 0.2 * BASE):
+        trace = rollout_mujoco.traces(cycle_task, gains)
+        data = mujoco.MjData(mj_model)
+        data.qpos[:], data.qvel[:] = trace["qpos0"], trace["qvel0"]
+        for ctrl in trace["ctrl"]:
+            data.ctrl[cycle_task.adr.actuator] = ctrl
+            mujoco.mj_step(mj_model, data)
+            assert data.ncon <= 4 and data.nefc <= 22
+
+
+def test_warp_sizing_refuses_what_it_cannot_bound(mj_model, cycle_task):
+    spec = mujoco.MjSpec.from_file(str(model.MODEL_PATH))
+    heel = spec.geom("heel_l")
+    heel.type, heel.size = mujoco.mjtGeom.mjGEOM_BOX, [0.02, 0.02, 0.02]  # 4 points on a plane
+    with pytest.raises(ValueError, match="sphere-plane"):
+        rollout_mjx.contacts_per_world(spec.compile())
+    spec = mujoco.MjSpec.from_file(str(model.MODEL_PATH))
+    spec.geom("toe_r").contype = 1  # collisions found dynamically, not as pairs
+    with pytest.raises(ValueError, match="sphere-plane"):
+        rollout_mjx.contacts_per_world(spec.compile())
+    with pytest.raises(ValueError, match="batch"):
+        rollout_mjx.put(cycle_task, "warp")
+    with pytest.raises(ValueError, match="impl"):
+        rollout_mjx.put(cycle_task, "cuda")
+
+
+def test_warp_implementation_matches_the_c_engine():
+    """Where warp-lang is installed (it is optional), MJX on MuJoCo Warp's kernels scores as the
+    C engine does: measured 3.4e-6 relative over 200 steps on a 2-core CPU."""
+    pytest.importorskip("warp")
+    short = task.make_task(model.load_model(), steps=200)
+    gains = np.stack([GOOD[0], 0.8 * GOOD[0], 1.2 * GOOD[0]])
+    device = rollout_mjx.put(short, "warp", batch=len(gains))
+    np.testing.assert_allclose(
+        rollout_mjx.evaluate(short, gains, device),
+        rollout_mujoco.evaluate(short, gains),
+        rtol=1e-4,
+    )

@@ -3,6 +3,7 @@
     python -m exojax.experiments.bench --out DIR [--batches 30 256 1024 4096 16384]
         [--cpu-batches 30 4096] [--steps 4000] [--repeats 3] [--no-tune] [--unroll U]
         [--precision highest|default|...] [--option NAME=VALUE ...] [--tune-backends mjx mujoco]
+        [--impl jax|warp]
 
 Physics steps per second count every particle. MJX figures are taken after a warm-up call, whose
 time (compile included) is reported apart; each figure is the median of `--repeats` calls.
@@ -49,22 +50,24 @@ def _median_time(fn, repeats: int) -> float:
 
 
 def bench_mjx(
-    task, batches, repeats, unroll=1, precision="highest", save=lambda rows: None
+    task, batches, repeats, unroll=1, precision="highest", impl="jax", save=lambda rows: None
 ) -> list[dict]:
     import jax.numpy as jnp  # noqa: PLC0415
 
     from exojax import rollout_mjx, tune  # noqa: PLC0415
 
-    device = rollout_mjx.put(task)
+    device = rollout_mjx.put(task) if impl == "jax" else None
     evaluate = rollout_mjx.make_evaluate(task, unroll=unroll, precision=precision)
     device_label = tune.device_name("mjx")
     rows = []
     for n in batches:
+        if impl != "jax":  # buffers sized for the batch
+            device = rollout_mjx.put(task, impl, batch=n)
         gains = jnp.asarray(particle_gains(n), jnp.float32)
         start = time.perf_counter()
         itae = evaluate(device, gains).block_until_ready()
         first = time.perf_counter() - start
-        wall = _median_time(lambda g=gains: evaluate(device, g).block_until_ready(), repeats)
+        wall = _median_time(lambda d=device, g=gains: evaluate(d, g).block_until_ready(), repeats)
         rows.append(
             {
                 "backend": "mjx",
@@ -77,6 +80,7 @@ def bench_mjx(
                 "step_latency_us": wall / task.steps * 1e6,
                 "unroll": unroll,
                 "matmul_precision": precision,
+                "mjx_impl": impl,
                 "finite_fraction": float(np.isfinite(np.asarray(itae)).all(axis=1).mean()),
                 # To see that a speed variant (solver options, say) kept the answers.
                 "itae_median": np.median(np.asarray(itae), axis=0).tolist(),
@@ -207,6 +211,13 @@ def parser() -> OneLineParser:
         help="MJX's matmul precision (default: highest, exojax's own)",
     )
     p.add_argument(
+        "--impl",
+        default="jax",
+        choices=cfg.MJX_IMPLS,
+        help="MJX's implementation for the throughput rows and the MJX tune (warp: MuJoCo Warp's"
+        " kernels, needs warp-lang)",
+    )
+    p.add_argument(
         "--tune-backends",
         nargs="*",
         choices=("mjx", "mujoco"),
@@ -283,6 +294,7 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     args = parser().parse_args(argv)
+    cfg.require_mjx_impl(args.impl)
     if args.batches is None or args.tune_backends is None:
         import jax  # noqa: PLC0415
 
@@ -292,8 +304,8 @@ def _main(argv) -> int:
         if args.tune_backends is None:
             args.tune_backends = ["mjx", "mujoco"] if accelerator else ["mujoco"]
     tune_config = None if args.no_tune else cfg.load(args.tune_config)  # a bad file fails first
-    if tune_config is not None and args.tune_iterations:
-        tune_config = cfg.override(tune_config, iterations=args.tune_iterations)
+    if tune_config is not None:
+        tune_config = cfg.override(tune_config, iterations=args.tune_iterations, mjx_impl=args.impl)
     config = cfg.default_config()
     if args.steps:
         config = cfg.override(config, steps=args.steps)
@@ -331,7 +343,9 @@ def _main(argv) -> int:
         (args.out / "results.json").write_text(json.dumps(result, indent=2) + "\n")
 
     if args.batches:
-        rows += bench_mjx(task, args.batches, args.repeats, args.unroll, args.precision, save)
+        rows += bench_mjx(
+            task, args.batches, args.repeats, args.unroll, args.precision, args.impl, save
+        )
     rows += bench_mujoco(task, args.cpu_batches, args.repeats, save)
     save()
     if not args.no_tune:

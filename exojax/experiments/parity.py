@@ -1,7 +1,7 @@
 """MJX against the C engine on this machine's JAX device: ITAE per particle and joint.
 
     python -m exojax.experiments.parity [--steps 1000] [--particles 8] [--out FILE]
-                                        [--option NAME=VALUE ...]
+                                        [--option NAME=VALUE ...] [--impl jax|warp]
 
 The C engine runs in float64, MJX in float32 (dot products at MATMUL_PRECISION). Prints the largest
 relative ITAE difference and writes the figures as JSON when --out is given. `--option` sets
@@ -30,9 +30,15 @@ def main(argv=None) -> int:
     )
     p.add_argument("--particles", type=positive_int("--particles"), default=8)
     p.add_argument("--out", type=pathlib.Path)
+    p.add_argument("--impl", default="jax", choices=cfg.MJX_IMPLS, help="MJX's implementation")
     option_argument(p)
     args = parse_with_output_file(p, argv, "parity")
     if args is None:
+        return 2
+    try:
+        cfg.require_mjx_impl(args.impl)
+    except cfg.ConfigError as err:
+        print(f"exojax parity: error: {err}", file=sys.stderr)
         return 2
 
     from exojax import rollout_mjx, tune  # noqa: PLC0415
@@ -41,13 +47,15 @@ def main(argv=None) -> int:
     options = set_options(task.mj_model.opt, args.option)
     gains = particle_gains(args.particles, seed=1)
     c_engine = rollout_mujoco.evaluate(task, gains)
-    mjx = rollout_mjx.evaluate(task, gains.astype(np.float32))
+    device = rollout_mjx.put(task, args.impl, batch=args.particles)
+    mjx = rollout_mjx.evaluate(task, gains.astype(np.float32), device)
     rel = np.abs(mjx - c_engine) / np.abs(c_engine)
     report = {
         "device": tune.device_name("mjx"),
         "steps": task.steps,
         "particles": args.particles,
         "options": options,
+        "mjx_impl": args.impl,
         "max_relative_itae_difference": float(rel.max()),
         "per_joint_max": rel.max(axis=0).tolist(),
         "itae_c_engine": c_engine.tolist(),
