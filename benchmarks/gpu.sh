@@ -111,9 +111,9 @@ precision)
   ;;
 changes)
   # What fits one call when machines are scarce, most telling first: command buffers beside the
-  # baseline at the paper's batch, parity at full float32, the MJX tune (30 iterations) with
-  # command buffers, then the solver setting the model had before (4 iterations, 8 line search),
-  # the GPU's kernel count, default precision.
+  # baseline at the paper's batch, parity at full float32, the GPU's kernel count, the MJX tune
+  # (30 iterations) with command buffers, then the solver setting the model had before (4
+  # iterations, 8 line search), default precision.
   v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section highest 45 $bench --out /tmp/c0 $v
   cp /tmp/c0/results.json "$out/p_highest.json"
@@ -121,30 +121,30 @@ changes)
   cp /tmp/c1/results.json "$out/p_cmdbuf.json"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
+  section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
   section tune_mjx_cmdbuf 170 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
     --cpu-batches --tune-backends mjx --tune-iterations 30
   cp /tmp/c2/results.json "$out/v_tune_mjx_cmdbuf.json"
   section solver_before 45 $bench --out /tmp/c3 $v --option iterations=4 ls_iterations=8
   cp /tmp/c3/results.json "$out/p_solver_before.json"
-  section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
   section default 45 $bench --out /tmp/c4 $v --precision default
   cp /tmp/c4/results.json "$out/p_default.json"
   ;;
 warp)
   # MuJoCo Warp's kernels through MJX: throughput over the baseline's batches, parity with the C
-  # engine over a gait cycle, the MJX tune (30 of 150 iterations), and the JAX implementation at
-  # the paper's batch beside them. Warp compiles its kernels in the first section and caches them
+  # engine over a gait cycle, the JAX implementation at the paper's batch beside them, and the
+  # MJX tune (30 of 150 iterations). Warp compiles its kernels in the first section and caches them
   # on the machine for the rest.
   w="--cpu-batches --repeats 1 --no-tune --impl warp"
-  section warp_throughput 200 $bench --out /tmp/w0 --batches 31 256 1024 4096 16384 $w
+  section warp_throughput 170 $bench --out /tmp/w0 --batches 31 256 1024 4096 16384 $w
   cp /tmp/w0/results.json "$out/w_throughput.json"
   section warp_parity 60 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --impl warp --out "$out/parity_warp.json"
+  section jax_31 45 $bench --out /tmp/w2 --batches 31 --cpu-batches 31 --repeats 1 --no-tune
+  cp /tmp/w2/results.json "$out/w_jax_31.json"
   section warp_tune 150 $bench --out /tmp/w1 --batches --cpu-batches --tune-backends mjx \
     --tune-iterations 30 --impl warp
   cp /tmp/w1/results.json "$out/w_tune.json"
-  section jax_31 45 $bench --out /tmp/w2 --batches 31 --cpu-batches 31 --repeats 1 --no-tune
-  cp /tmp/w2/results.json "$out/w_jax_31.json"
   ;;
 *)
   echo "unknown stage: $stage" >&2
