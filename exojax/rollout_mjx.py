@@ -21,7 +21,7 @@ from exojax.task import Task
 
 with contextlib.redirect_stdout(io.StringIO()):
     # Without warp-lang installed, MJX prints an import notice to stdout; it is harmless noise
-    # for exojax, which uses MJX's JAX implementation.
+    # for exojax, which uses MJX's JAX implementation unless asked for the warp one.
     from mujoco import mjx
 
 
@@ -70,7 +70,7 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
     """Move the task to the default JAX device, once.
 
     `impl` is one of `exojax.config.MJX_IMPLS`; "warp" sizes its buffers for `batch`
-    simulations a call (required there).
+    simulations a call (required there: a larger batch would lose contacts).
     """
     if impl not in MJX_IMPLS:
         raise ValueError(f"impl must be one of {', '.join(MJX_IMPLS)}, got {impl!r}")
@@ -80,6 +80,10 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
     else:
         if batch is None:
             raise ValueError("the warp implementation needs the batch size")
+        import warp  # noqa: PLC0415  (optional: only this implementation needs it)
+
+        # Else its start and every kernel module it compiles or loads are lines on stdout.
+        warp.config.quiet, warp.config.log_level = True, warp.LOG_WARNING
         mj_model = task.mj_model
         contacts = contacts_per_world(mj_model)
         mjx_model = mjx.put_model(mj_model, impl="warp")
