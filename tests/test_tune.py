@@ -197,6 +197,37 @@ def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
     assert "7 rollouts x 2 calls" in run_info["why"]
 
 
+def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_path, monkeypatch):
+    """The packaged figures are the JAX implementation's: with `mjx_impl = "warp"` auto looks for
+    the warp one's own (an entry named "device (warp)") and says so where there are none."""
+    from exojax import config, tune
+
+    slow_mjx = {
+        "mjx": [[30, 10.0], [4096, 1000.0]],
+        "mjx_compile_s": 1.0,
+        "mujoco_thread_steps_per_s": 1e5,
+        "mujoco_step_overhead_s": 1e-5,
+        "threads": 2,
+    }
+    monkeypatch.setattr(tune, "accelerator_present", lambda: True)
+    monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:Card")
+    cfg = config.override(
+        config.load(_config(tmp_path, iterations=2, backend="auto")), mjx_impl="warp"
+    )
+    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": slow_mjx})
+    choice = tune.choose_backend(cfg, 20)
+    assert (
+        choice.backend == "mjx"
+        and choice.reason == "no throughput figures for gpu:Card (warp); taking MJX"
+    )
+    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card (warp)": slow_mjx})
+    assert tune.choose_backend(cfg, 20).backend == "mujoco"
+    jax_cfg = config.override(cfg, mjx_impl="jax")  # and the JAX one never reads the warp figures
+    assert (
+        tune.choose_backend(jax_cfg, 20).reason == "no throughput figures for gpu:Card; taking MJX"
+    )
+
+
 def test_unreadable_run_files_give_one_line(tmp_path, capsys):
     """A corrupt config.json to resume, or an --out under a file, ends with one line and exit 2."""
     run = tmp_path / "run"
