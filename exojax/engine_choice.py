@@ -19,11 +19,28 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from exojax.config import MJX_IMPLS
+
 
 class Choice(NamedTuple):
     backend: str  # "mjx" | "mujoco"
     reason: str
     predicted_s: dict  # backend -> predicted wall seconds (absent where there is no figure)
+
+
+def table_key(device: str, impl: str = "jax") -> str:
+    """An entry's name: the JAX device, and which of MJX's implementations the figures are of
+    (nothing for "jax", the default; " (warp)" for the warp one)."""
+    return device if impl == "jax" else f"{device} ({impl})"
+
+
+def figures_of(table: dict, impl: str) -> dict:
+    """The entries measured on MJX's `impl`: one implementation's speed says nothing of another's,
+    so `choose` never predicts the warp one's time from the JAX one's figures."""
+    if impl == "jax":
+        marked = tuple(table_key("", i) for i in MJX_IMPLS if i != "jax")
+        return {name: e for name, e in table.items() if not name.endswith(marked)}
+    return {name: e for name, e in table.items() if name.endswith(table_key("", impl))}
 
 
 def condense(results: dict) -> dict:

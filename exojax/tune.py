@@ -42,21 +42,6 @@ def throughput_table() -> dict:
     return json.loads(THROUGHPUT.read_text()) if THROUGHPUT.exists() else {}
 
 
-def impl_suffix(impl: str) -> str:
-    """How a throughput entry's name says which of MJX's implementations it was measured on:
-    nothing for "jax" (the default), " (warp)" for the warp one."""
-    return "" if impl == "jax" else f" ({impl})"
-
-
-def figures_of(table: dict, impl: str) -> dict:
-    """The entries measured on MJX's `impl`: one implementation's speed says nothing of another's,
-    so auto never predicts the warp one's time from the JAX one's figures."""
-    if impl == "jax":
-        marked = tuple(impl_suffix(i) for i in cfg.MJX_IMPLS if i != "jax")
-        return {name: e for name, e in table.items() if not name.endswith(marked)}
-    return {name: e for name, e in table.items() if name.endswith(impl_suffix(impl))}
-
-
 def choose_backend(
     config: cfg.Config, steps: int, started_on: str | None = None
 ) -> engine_choice.Choice:
@@ -72,8 +57,8 @@ def choose_backend(
     impl = config.run.mjx_impl
     accelerator = device_name("mjx") if accelerator_present() else None
     return engine_choice.choose(
-        figures_of(throughput_table(), impl),
-        None if accelerator is None else accelerator + impl_suffix(impl),
+        engine_choice.figures_of(throughput_table(), impl),
+        None if accelerator is None else engine_choice.table_key(accelerator, impl),
         rollouts_per_iteration(config.run.mode, config.swarm.particles),
         steps,
         config.swarm.iterations,

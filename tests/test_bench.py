@@ -24,6 +24,7 @@ def test_tiny_benchmark_writes_the_results_contract(tmp_path):
     mjx = results["rows"][0]
     assert mjx["first_call_s"] >= mjx["wall_s"] and mjx["finite_fraction"] == 1.0
     assert results["throughput_model_options"] == ["iterations=2"]
+    assert results["mjx_impl"] == "jax" and results["rows"][0]["mjx_impl"] == "jax"
     # Both engines measured, so the crossover is given (its value means little at 20 steps).
     assert 1 <= results["crossover_batch"] <= 65536
     assert (out / "throughput.png").stat().st_size > 10_000

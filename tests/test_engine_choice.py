@@ -177,4 +177,5 @@ def test_packaged_table_is_the_benchmark_condensed():
         assert table == {}
         return
     measured = json.loads(results.read_text())
-    assert table == {measured["card"]: ec.condense(measured)}
+    key = ec.table_key(measured["card"], measured.get("mjx_impl", "jax"))
+    assert table == {key: ec.condense(measured)}

@@ -330,6 +330,7 @@ def _main(argv) -> int:
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
         },
         "steps": task.steps,
+        "mjx_impl": args.impl,  # its table entry is engine_choice.table_key(card, mjx_impl)
         "throughput_model_options": options,
         "rows": [],
     }
