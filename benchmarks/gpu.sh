@@ -36,7 +36,9 @@ export PYTHONPATH=/tmp/site:$PWD
 # names them in order. Made, on any machine, from the unzipped wheel of warp-lang 1.18.0 less its
 # CPU compiler (MJX's warp kernels run on the GPU), examples and tests:
 #   rm -r warp/bin/warp-clang.so warp/examples warp/tests
-#   tar -cf - warp warp_lang-*.dist-info | xz -9 | split -b 27M - warp.tar.xz.
+#   tar -cf - warp warp_lang-*.dist-info | xz -9 | split -b 27000000 - warp.tar.xz.
+#   mkdir .warp1 .warp2 && mv warp.tar.xz.aa .warp1 && mv warp.tar.xz.ab .warp2  # 27 and 52 MB
+# (the first travels with .whl, the second alone; both folders in .git/info/exclude).
 if [ -n "${WARP_PARTS:-}" ]; then
   # shellcheck disable=SC2086  # the parts are a list of paths
   cat $WARP_PARTS | xz -dc | tar -x -C /tmp/site || exit 1
