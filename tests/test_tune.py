@@ -174,21 +174,24 @@ def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatc
     assert result["backend"] == "mujoco" and result["backend_why"] == "the run was started on it"
 
 
+# A throughput entry where MJX is far slower than the C engine at small batches.
+SLOW_MJX = {
+    "mjx": [[30, 10.0], [4096, 1000.0]],
+    "mjx_compile_s": 1.0,
+    "mujoco_thread_steps_per_s": 1e5,
+    "mujoco_step_overhead_s": 1e-5,
+    "threads": 2,
+}
+
+
 def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
     """With an accelerator and figures where MJX is far slower at this batch, auto takes the C
     engine, and run.json says why with both predictions."""
     from exojax import config, tune
 
-    slow_mjx = {
-        "mjx": [[30, 10.0], [4096, 1000.0]],
-        "mjx_compile_s": 1.0,
-        "mujoco_thread_steps_per_s": 1e5,
-        "mujoco_step_overhead_s": 1e-5,
-        "threads": 2,
-    }
     monkeypatch.setattr(tune, "accelerator_present", lambda: True)
     monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:Card")
-    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": slow_mjx})
+    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
     cfg = config.load(_config(tmp_path, iterations=2, backend="auto"))
     assert tune.run(cfg, tmp_path / "run", stop_after=0) == {}
     run_info = json.loads((tmp_path / "run" / "run.json").read_text())
@@ -202,25 +205,18 @@ def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_
     the warp one's own (an entry named "device (warp)") and says so where there are none."""
     from exojax import config, tune
 
-    slow_mjx = {
-        "mjx": [[30, 10.0], [4096, 1000.0]],
-        "mjx_compile_s": 1.0,
-        "mujoco_thread_steps_per_s": 1e5,
-        "mujoco_step_overhead_s": 1e-5,
-        "threads": 2,
-    }
     monkeypatch.setattr(tune, "accelerator_present", lambda: True)
     monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:Card")
     cfg = config.override(
         config.load(_config(tmp_path, iterations=2, backend="auto")), mjx_impl="warp"
     )
-    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": slow_mjx})
+    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
     choice = tune.choose_backend(cfg, 20)
     assert (
         choice.backend == "mjx"
         and choice.reason == "no throughput figures for gpu:Card (warp); taking MJX"
     )
-    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card (warp)": slow_mjx})
+    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card (warp)": SLOW_MJX})
     assert tune.choose_backend(cfg, 20).backend == "mujoco"
     jax_cfg = config.override(cfg, mjx_impl="jax")  # and the JAX one never reads the warp figures
     assert (
