@@ -10,25 +10,19 @@ of five; and one call of the PID law alone for 31 simulations. Figures in RESULT
 
 import functools
 import os
-import time
 import timeit
 
 import numpy as np
 from mujoco import batch
 
 from exojax import model, pid, rollout_mujoco, task
-from exojax.experiments.bench import particle_gains
+from exojax.experiments.bench import median_time, particle_gains
 
 REPEATS = 5
 
 
 def per_step_us(run, steps):
-    times = []
-    for _ in range(REPEATS):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return 1e6 * float(np.median(times)) / steps
+    return 1e6 * median_time(run, REPEATS) / steps
 
 
 def physics_alone(the_task, n, nthread):

@@ -40,7 +40,7 @@ def particle_gains(n: int, seed: int = 0) -> np.ndarray:
     return _BASE_GAINS[None] * rng.uniform(0.5, 1.5, size=(n, 3, 3))
 
 
-def _median_time(fn, repeats: int) -> float:
+def median_time(fn, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -67,7 +67,7 @@ def bench_mjx(
         start = time.perf_counter()
         itae = evaluate(device, gains).block_until_ready()
         first = time.perf_counter() - start
-        wall = _median_time(lambda d=device, g=gains: evaluate(d, g).block_until_ready(), repeats)
+        wall = median_time(lambda d=device, g=gains: evaluate(d, g).block_until_ready(), repeats)
         rows.append(
             {
                 "backend": "mjx",
@@ -99,7 +99,7 @@ def bench_mujoco(task, batches, repeats, save=lambda rows: None) -> list[dict]:
     rows = []
     for n in batches:
         gains = particle_gains(n)
-        wall = _median_time(lambda g=gains: rollout_mujoco.evaluate(task, g), repeats)
+        wall = median_time(lambda g=gains: rollout_mujoco.evaluate(task, g), repeats)
         rows.append(
             {
                 "backend": "mujoco",
