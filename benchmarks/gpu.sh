@@ -8,6 +8,7 @@
 #                                     # command buffers
 #   bash benchmarks/gpu.sh changes    # the most telling of precision and variants, in one call
 #   CMDBUF=1 bash benchmarks/gpu.sh baseline   # the baseline with command buffers for the loops
+#   bash benchmarks/gpu.sh alongside  # what warp is compared with: JAX at 31 and 16384, solver caps
 #   WARP_PARTS="a b" bash benchmarks/gpu.sh warp  # MJX on MuJoCo Warp's kernels (--impl warp)
 #
 # Meant for a fresh GPU machine whose Python 3.12 has JAX for CUDA but no MuJoCo: wheels in .whl/
@@ -18,7 +19,7 @@
 # Every section has its own time limit, so a slow one costs only itself; figures land in
 # $OUT (or runs/gpu when OUT is unset) as each section ends.
 set -u
-stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants|precision|changes|warp}
+stage=${1:?usage: bash benchmarks/gpu.sh baseline|variants|precision|changes|alongside|warp}
 if [ "${CMDBUF:-0}" = 1 ] && [ "$stage" != baseline ]; then
   echo "CMDBUF=1 is for the baseline: $stage times command buffers beside a run without" >&2
   exit 2
@@ -132,20 +133,31 @@ changes)
   section default 45 $bench --out /tmp/c4 $v --precision default
   cp /tmp/c4/results.json "$out/p_default.json"
   ;;
+alongside)
+  # What the warp stage is compared with, short enough for the call that carries warp's first
+  # part: the JAX implementation at the paper's batch and at 16 384, and the solver setting the
+  # model had before (4 iterations, 8 line search) and XLA's default precision at 31.
+  v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
+  section jax 90 $bench --out /tmp/a0 --batches 31 16384 --cpu-batches 31 --repeats 1 --no-tune
+  cp /tmp/a0/results.json "$out/a_jax.json"
+  section solver_before 45 $bench --out /tmp/a1 $v --option iterations=4 ls_iterations=8
+  cp /tmp/a1/results.json "$out/p_solver_before.json"
+  section default 45 $bench --out /tmp/a2 $v --precision default
+  cp /tmp/a2/results.json "$out/p_default.json"
+  ;;
 warp)
-  # MuJoCo Warp's kernels through MJX: throughput over the baseline's batches, parity with the C
-  # engine over a gait cycle, the JAX implementation at the paper's batch beside them, and the
-  # MJX tune (30 of 150 iterations). Warp compiles its kernels in the first section and caches them
-  # on the machine for the rest.
-  w="--cpu-batches --repeats 1 --no-tune --impl warp"
-  section warp_throughput 170 $bench --out /tmp/w0 --batches 31 256 1024 4096 16384 $w
+  # MuJoCo Warp's kernels through MJX: throughput from the paper's batch up past JAX's largest,
+  # most telling first, then the C engine on all cores in the same process; parity with the C
+  # engine over a gait cycle; the paper-sized MJX tune (logged an iteration at a time, so a cut
+  # one still tells). Warp compiles its kernels in the first section and caches them on the
+  # machine for the rest.
+  section warp_throughput 330 $bench --out /tmp/w0 --batches 31 16384 65536 4096 1024 256 \
+    --cpu-batches 31 4096 --repeats 1 --no-tune --impl warp
   cp /tmp/w0/results.json "$out/w_throughput.json"
   section warp_parity 60 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --impl warp --out "$out/parity_warp.json"
-  section jax_31 45 $bench --out /tmp/w2 --batches 31 --cpu-batches 31 --repeats 1 --no-tune
-  cp /tmp/w2/results.json "$out/w_jax_31.json"
   section warp_tune 150 $bench --out /tmp/w1 --batches --cpu-batches --tune-backends mjx \
-    --tune-iterations 30 --impl warp
+    --impl warp
   cp /tmp/w1/results.json "$out/w_tune.json"
   ;;
 *)
