@@ -66,6 +66,22 @@ def constraint_rows(mj_model) -> int:
     )
 
 
+def quiet_line_search(mjx_model):
+    """The warp model without its warning for a line search that ends at its cap.
+
+    Warp prints that line from the device for every simulation and step whose line search uses
+    all `ls_iterations` trips: on an H100 it flooded a tune's log with thousands of lines. exojax
+    caps the line search on purpose and checks the cap against a converged solve (tests and
+    benchmarks/solver_accuracy.py), so the warning says nothing new there. Every other overflow
+    (contacts, constraint rows, the solver's own iterations) still warns.
+    """
+    from mujoco.mjx.third_party.mujoco_warp import OverflowType  # noqa: PLC0415
+
+    opt = mjx_model.opt
+    warn = opt._impl.warn_overflow & ~int(OverflowType.LS_ITERATIONS)
+    return mjx_model.replace(opt=opt.replace(_impl=opt._impl.replace(warn_overflow=warn)))
+
+
 def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
     """Move the task to the default JAX device, once.
 
@@ -86,7 +102,7 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
         warp.config.quiet, warp.config.log_level = True, warp.LOG_WARNING
         mj_model = task.mj_model
         contacts = contacts_per_world(mj_model)
-        mjx_model = mjx.put_model(mj_model, impl="warp")
+        mjx_model = quiet_line_search(mjx.put_model(mj_model, impl="warp"))
         data0 = mjx.make_data(
             mj_model, impl="warp", naconmax=contacts * batch, njmax=constraint_rows(mj_model)
         )

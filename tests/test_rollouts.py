@@ -283,3 +283,9 @@ def test_warp_implementation_matches_the_c_engine():
         rollout_mujoco.evaluate(short, gains),
         rtol=1e-4,
     )
+    # Quiet only where the line search ends at its cap (warp printed that from the device for
+    # every simulation and step on an H100); a lost contact or constraint row still warns.
+    from mujoco.mjx.third_party.mujoco_warp import OverflowType  # noqa: PLC0415
+
+    warn = OverflowType(device.mjx_model.opt._impl.warn_overflow)
+    assert warn == OverflowType.ALL & ~OverflowType.LS_ITERATIONS
