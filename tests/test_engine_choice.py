@@ -169,13 +169,18 @@ def test_condense_refuses_rows_that_do_not_grow():
         ec.condense(_results(cpu + mjx))
 
 
+# The GPU runs `auto` chooses by: the headline run, and the H200's with MJX's JAX implementation.
+TABLE_SOURCES = ("benchmarks/results.json", "benchmarks/h200-2026-12-15/results.json")
+
+
 def test_packaged_table_is_the_benchmark_condensed():
-    """exojax/throughput.json is benchmarks/results.json condensed, so the two cannot drift."""
+    """exojax/throughput.json is the kept GPU runs condensed, one entry each, so they cannot
+    drift apart."""
     table = json.loads((ROOT / "exojax" / "throughput.json").read_text())
-    results = ROOT / "benchmarks" / "results.json"
-    if not results.exists():
-        assert table == {}
-        return
-    measured = json.loads(results.read_text())
-    key = ec.table_key(measured["card"], measured.get("mjx_impl", "jax"))
-    assert table == {key: ec.condense(measured)}
+    expected = {}
+    for source in TABLE_SOURCES:
+        measured = json.loads((ROOT / source).read_text())
+        expected[ec.table_key(measured["card"], measured.get("mjx_impl", "jax"))] = ec.condense(
+            measured
+        )
+    assert table == expected

@@ -16,6 +16,7 @@ from exojax import JOINT_KINDS, cli
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 QUICK = ROOT / "experiments" / "quick.toml"
+PAPER = ROOT / "experiments" / "paper.toml"
 
 
 def _config(tmp_path, steps=200, particles=6, iterations=5, backend="mujoco", method="apso"):
@@ -201,8 +202,9 @@ def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
 
 
 def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_path, monkeypatch):
-    """The packaged figures are the JAX implementation's: with `mjx_impl = "warp"` auto looks for
-    the warp one's own (an entry named "device (warp)") and says so where there are none."""
+    """One implementation's figures never stand in for the other's: with `mjx_impl = "warp"` auto
+    looks for the warp one's own (an entry named "device (warp)") and says so where there are
+    none."""
     from exojax import config, tune
 
     monkeypatch.setattr(tune, "accelerator_present", lambda: True)
@@ -222,6 +224,21 @@ def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_
     assert (
         tune.choose_backend(jax_cfg, 20).reason == "no throughput figures for gpu:Card; taking MJX"
     )
+
+
+def test_auto_takes_the_c_engine_for_the_paper_tune_on_an_h100_with_warp(monkeypatch):
+    """By the packaged H100 figures (MJX on Warp's kernels: 82 k steps/s at 31 simulations, the C
+    engine 270 k on 16 threads), the paper's 31 rollouts x 150 calls finish first on the C engine,
+    as the two tunes measured on that machine did (74 s against 237 s)."""
+    from exojax import config, tune
+
+    monkeypatch.setattr(tune, "accelerator_present", lambda: True)
+    monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:NVIDIA H100 80GB HBM3")
+    monkeypatch.setattr(tune.os, "cpu_count", lambda: 16)
+    paper = config.override(config.load(PAPER), backend="auto", mjx_impl="warp")
+    choice = tune.choose_backend(paper, 4000)
+    assert choice.backend == "mujoco" and "figures of" not in choice.reason
+    assert 50 < choice.predicted_s["mujoco"] < 100 < 200 < choice.predicted_s["mjx"] < 400
 
 
 def test_unreadable_run_files_give_one_line(tmp_path, capsys):

@@ -373,7 +373,8 @@ def _main(argv) -> int:
                 else "crossover: the C engine runs more steps/s at every batch up to 65536"
             )
     if rows:
-        plot(rows, args.out / "throughput.png", f"{result['card']}, {task.steps} steps, contact on")
+        name = engine_choice.table_key(result["card"], args.impl)  # the warp rows say so
+        plot(rows, args.out / "throughput.png", f"{name}, {task.steps} steps, contact on")
     return 0
 
 
