@@ -52,7 +52,9 @@ class Config:
 def require_mjx_impl(impl: str) -> None:
     """A missing optional package as one line, before anything runs."""
     if impl == "warp" and importlib.util.find_spec("warp") is None:
-        raise ConfigError("MJX's warp implementation needs warp-lang: pip install warp-lang")
+        raise ConfigError(
+            "MJX's warp implementation needs warp-lang: pip install warp-lang==1.18.0"
+        )
 
 
 def default_config() -> Config:
