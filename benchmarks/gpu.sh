@@ -148,7 +148,7 @@ alongside)
 warp)
   # MuJoCo Warp's kernels through MJX: throughput from the paper's batch up past JAX's largest,
   # most telling first, then the C engine on all cores in the same process; parity with the C
-  # engine over a gait cycle; the paper-sized MJX tune (logged an iteration at a time, so a cut
+  # engine over a gait cycle; the step's XLA operations and unroll 4; the paper-sized MJX tune (logged an iteration at a time, so a cut
   # one still tells). Warp compiles its kernels in the first section and caches them on the
   # machine for the rest.
   section warp_throughput 330 $bench --out /tmp/w0 --batches 31 16384 65536 4096 1024 256 \
@@ -156,6 +156,12 @@ warp)
   cp /tmp/w0/results.json "$out/w_throughput.json"
   section warp_parity 60 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --impl warp --out "$out/parity_warp.json"
+  # What sets the step's floor at 31: XLA's operations around Warp's call, and the scan's trips.
+  section warp_step_cost 60 $py -m exojax.experiments.step_cost --impl warp \
+    --out "$out/step_cost_warp.json"
+  section warp_unroll4 60 $bench --out /tmp/w2 --batches 31 --cpu-batches --repeats 1 --no-tune \
+    --impl warp --unroll 4
+  cp /tmp/w2/results.json "$out/w_unroll4.json"
   section warp_tune 150 $bench --out /tmp/w1 --batches --cpu-batches --tune-backends mjx \
     --impl warp
   cp /tmp/w1/results.json "$out/w_tune.json"

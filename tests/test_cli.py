@@ -205,10 +205,11 @@ def test_module_entry_point_prints_no_traceback(tmp_path):
 
 def test_warp_without_warp_lang_is_one_line_and_leaves_run_untouched(tmp_path, capsys, monkeypatch):
     """MJX's warp implementation is optional: asking for it without warp-lang is one line, exit
-    2, before the run directory is touched; the benchmark and the parity check say the same."""
+    2, before the run directory is touched; the benchmark, the parity check and the step count
+    say the same."""
     import importlib.util
 
-    from exojax.experiments import bench, parity
+    from exojax.experiments import bench, parity, step_cost
 
     find_spec = importlib.util.find_spec
     monkeypatch.setattr(
@@ -227,6 +228,7 @@ def test_warp_without_warp_lang_is_one_line_and_leaves_run_untouched(tmp_path, c
     assert _tree_digest(run) == before
     assert bench.main(["--out", str(tmp_path / "b"), "--impl", "warp"]) == 2
     assert parity.main(["--impl", "warp"]) == 2
+    assert step_cost.main(["--impl", "warp"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all("pip install warp-lang" in line for line in err), err
+    assert len(err) == 3 and all("pip install warp-lang" in line for line in err), err
     assert not (tmp_path / "b" / "results.json").exists()

@@ -1,11 +1,14 @@
 """What one MJX physics step of the model is made of, as this machine's XLA compiles it.
 
-    python -m exojax.experiments.step_cost [--out FILE]
+    python -m exojax.experiments.step_cost [--out FILE] [--impl jax|warp] [--batch B]
 
 A step's time at small batches is set by how many kernels it launches, not by its arithmetic:
 this counts the JAX operations in `mjx.step`, the loops among them, and the operations left in
 the compiled program outside fusions (each a kernel or library call on a GPU; on a CPU the same
-count of separately run pieces). Run it on the GPU to count that GPU's kernels.
+count of separately run pieces). It counts the same in the rollout as the tune compiles it (B
+simulations, the PID law and ITAE around each step), where a loop depth of 1 is once a physics
+step. With `--impl warp` the physics is one call into Warp's own kernels, which XLA does not see:
+what is counted is the XLA work around it. Run it on the GPU to count that GPU's kernels.
 """
 
 from __future__ import annotations
@@ -16,7 +19,8 @@ import pathlib
 import re
 import sys
 
-from exojax.args import OneLineParser, parse_with_output_file
+from exojax import config as cfg
+from exojax.args import OneLineParser, parse_with_output_file, positive_int
 
 # Instructions that only rename or bundle buffers: no kernel runs for them.
 FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
@@ -108,14 +112,14 @@ def hlo_counts_by_loop_depth(text: str) -> dict:
     return dict(sorted(collections.Counter(depth for _, depth in _walk(text)).items()))
 
 
-def traced_step(task):
+def traced_step(task, impl: str = "jax"):
     """One `mjx.step` of the task's model as the rollouts run it: (its jaxpr, the text of its
     compiled HLO module)."""
     import jax  # noqa: PLC0415
 
     from exojax import rollout_mjx  # noqa: PLC0415
 
-    device = rollout_mjx.put(task)
+    device = rollout_mjx.put(task, impl, batch=1)
 
     def step(model, data):
         with jax.default_matmul_precision(rollout_mjx.MATMUL_PRECISION):
@@ -125,23 +129,44 @@ def traced_step(task):
     return jaxpr, jax.jit(step).lower(device.mjx_model, device.data0).compile().as_text()
 
 
+def compiled_rollout(task, impl: str, batch: int) -> str:
+    """The text of the compiled HLO module of `batch` rollouts, as the tune evaluates them."""
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from exojax import rollout_mjx  # noqa: PLC0415
+
+    device = rollout_mjx.put(task, impl, batch=batch)
+    gains = jnp.ones((batch, 3, 3), jnp.float32)  # only shapes matter to the compile
+    return rollout_mjx.make_evaluate(task).lower(device, gains).compile().as_text()
+
+
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m exojax.experiments.step_cost")
     p.add_argument("--out", type=pathlib.Path)
+    p.add_argument("--impl", default="jax", choices=cfg.MJX_IMPLS, help="MJX's implementation")
+    p.add_argument(
+        "--batch", type=positive_int("--batch"), default=31, help="the rollout's simulations"
+    )
     args = parse_with_output_file(p, argv, "step_cost")
     if args is None:
         return 2
 
-    from exojax import config as cfg  # noqa: PLC0415
     from exojax import tune  # noqa: PLC0415
 
+    try:
+        cfg.require_mjx_impl(args.impl)
+    except cfg.ConfigError as err:
+        print(f"exojax step_cost: error: {err}", file=sys.stderr)
+        return 2
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
-    jaxpr, compiled = traced_step(task)
+    jaxpr, compiled = traced_step(task, args.impl)
     jaxpr_ops = jaxpr_counts(jaxpr)
     kernels = hlo_counts(compiled)
     by_depth = hlo_counts_by_loop_depth(compiled)
+    rollout_by_depth = hlo_counts_by_loop_depth(compiled_rollout(task, args.impl, args.batch))
     report = {
         "device": tune.device_name("mjx"),
+        "mjx_impl": args.impl,
         "jax_operations": sum(jaxpr_ops.values()),
         "loops": {k: jaxpr_ops[k] for k in ("while", "scan", "cond")},
         "compiled_operations_outside_fusions": sum(kernels.values()),
@@ -149,6 +174,10 @@ def main(argv=None) -> int:
         # Depth 1 is the Newton solver's loop (up to opt.iterations trips), depth 2 its line
         # search (a scan: all opt.ls_iterations trips, every solver iteration).
         "compiled_by_loop_depth": by_depth,
+        # The rollout of `batch` simulations: depth 0 once a rollout, 1 once a physics step (the
+        # scan over time, with the PID law and ITAE), 2 and 3 the step's solver loops as above.
+        "rollout_batch": args.batch,
+        "rollout_by_loop_depth": rollout_by_depth,
         "solver_caps": {
             "iterations": task.mj_model.opt.iterations,
             "ls_iterations": task.mj_model.opt.ls_iterations,
@@ -156,11 +185,12 @@ def main(argv=None) -> int:
     }
     loops = report["loops"]
     print(
-        f"{report['device']}: one physics step is {report['jax_operations']} JAX operations "
-        f"({loops['while']} while, {loops['scan']} scan, {loops['cond']} cond), compiled into "
-        f"{report['compiled_operations_outside_fusions']} operations that run on their own "
-        f"({kernels.get('fusion', 0)} fusions, {kernels.get('while', 0)} while loops); by loop "
-        f"depth {by_depth}"
+        f"{report['device']} ({args.impl}): one physics step is {report['jax_operations']} JAX "
+        f"operations ({loops['while']} while, {loops['scan']} scan, {loops['cond']} cond), "
+        f"compiled into {report['compiled_operations_outside_fusions']} operations that run on "
+        f"their own ({kernels.get('fusion', 0)} fusions, {kernels.get('while', 0)} while loops); "
+        f"by loop depth {by_depth}; in the rollout of {args.batch}, by loop depth "
+        f"{rollout_by_depth}"
     )
     if args.out:
         args.out.write_text(json.dumps(report, indent=2) + "\n")
