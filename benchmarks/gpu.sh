@@ -67,6 +67,16 @@ if [ "${CMDBUF:-0}" = 1 ]; then
   echo "XLA_FLAGS=$XLA_FLAGS" | tee -a "$log"
 fi
 
+# The paper's batch beside its baseline: the solver caps the model had before (4 iterations, 8
+# line search) and XLA's default precision. Three stages end with them.
+at31="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
+former_caps_and_default() {
+  section solver_before 45 $bench --out /tmp/s0 $at31 --option iterations=4 ls_iterations=8
+  cp /tmp/s0/results.json "$out/p_solver_before.json"
+  section default 45 $bench --out /tmp/s1 $at31 --precision default
+  cp /tmp/s1/results.json "$out/p_default.json"
+}
+
 case $stage in
 baseline)
   section throughput 330 $bench --out /tmp/b0 --batches 30 256 1024 4096 16384 \
@@ -97,19 +107,15 @@ variants)
 precision)
   # The parity fix and the two cheapest speed changes at the paper's batch, each beside a
   # baseline in this call (one repeat each, to keep the call short).
-  v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
   section step_cost 40 $py -m exojax.experiments.step_cost --out "$out/step_cost.json"
-  section highest 45 $bench --out /tmp/p0 $v
+  section highest 45 $bench --out /tmp/p0 $at31
   cp /tmp/p0/results.json "$out/p_highest.json"
-  section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $v
+  section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/p2 $at31
   cp /tmp/p2/results.json "$out/p_cmdbuf.json"
   if [ "${ALL:-0}" = 1 ]; then  # the rest, where there is time
-    section default 45 $bench --out /tmp/p1 $v --precision default
-    cp /tmp/p1/results.json "$out/p_default.json"
-    section solver_before 45 $bench --out /tmp/p3 $v --option iterations=4 ls_iterations=8
-    cp /tmp/p3/results.json "$out/p_solver_before.json"
+    former_caps_and_default
   fi
   ;;
 changes)
@@ -117,10 +123,9 @@ changes)
   # baseline at the paper's batch, parity at full float32, the GPU's kernel count, the MJX tune
   # (30 iterations) with command buffers, then the solver setting the model had before (4
   # iterations, 8 line search), default precision.
-  v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
-  section highest 45 $bench --out /tmp/c0 $v
+  section highest 45 $bench --out /tmp/c0 $at31
   cp /tmp/c0/results.json "$out/p_highest.json"
-  section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c1 $v
+  section cmdbuf 45 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c1 $at31
   cp /tmp/c1/results.json "$out/p_cmdbuf.json"
   section parity 45 $py -m exojax.experiments.parity --steps 1000 --particles 8 \
     --out "$out/parity_highest.json"
@@ -128,29 +133,22 @@ changes)
   section tune_mjx_cmdbuf 170 env XLA_FLAGS=$cmdbuf $bench --out /tmp/c2 --batches \
     --cpu-batches --tune-backends mjx --tune-iterations 30
   cp /tmp/c2/results.json "$out/v_tune_mjx_cmdbuf.json"
-  section solver_before 45 $bench --out /tmp/c3 $v --option iterations=4 ls_iterations=8
-  cp /tmp/c3/results.json "$out/p_solver_before.json"
-  section default 45 $bench --out /tmp/c4 $v --precision default
-  cp /tmp/c4/results.json "$out/p_default.json"
+  former_caps_and_default
   ;;
 alongside)
   # What the warp stage is compared with, short enough for the call that carries warp's first
   # part: the JAX implementation at the paper's batch and at 16 384, and the solver setting the
   # model had before (4 iterations, 8 line search) and XLA's default precision at 31.
-  v="--batches 31 --cpu-batches 31 --repeats 1 --no-tune"
   section jax 90 $bench --out /tmp/a0 --batches 31 16384 --cpu-batches 31 --repeats 1 --no-tune
   cp /tmp/a0/results.json "$out/a_jax.json"
-  section solver_before 45 $bench --out /tmp/a1 $v --option iterations=4 ls_iterations=8
-  cp /tmp/a1/results.json "$out/p_solver_before.json"
-  section default 45 $bench --out /tmp/a2 $v --precision default
-  cp /tmp/a2/results.json "$out/p_default.json"
+  former_caps_and_default
   ;;
 warp)
   # MuJoCo Warp's kernels through MJX: throughput from the paper's batch up past JAX's largest,
   # most telling first, then the C engine on all cores in the same process; parity with the C
-  # engine over a gait cycle; the step's XLA operations and unroll 4; the paper-sized MJX tune (logged an iteration at a time, so a cut
-  # one still tells). Warp compiles its kernels in the first section and caches them on the
-  # machine for the rest.
+  # engine over a gait cycle; the step's XLA operations and unroll 4; the paper-sized MJX tune
+  # (logged an iteration at a time, so a cut one still tells). Warp compiles its kernels in the
+  # first section and caches them on the machine for the rest.
   section warp_throughput 330 $bench --out /tmp/w0 --batches 31 16384 65536 4096 1024 256 \
     --cpu-batches 31 4096 --repeats 1 --no-tune --impl warp
   cp /tmp/w0/results.json "$out/w_throughput.json"

@@ -210,11 +210,9 @@ def parser() -> OneLineParser:
         choices=("highest", "high", "default", "tensorfloat32", "float32", "bfloat16"),
         help="MJX's matmul precision (default: highest, exojax's own)",
     )
-    p.add_argument(
-        "--impl",
-        default="jax",
-        choices=cfg.MJX_IMPLS,
-        help="MJX's implementation for the throughput rows and the MJX tune (warp: MuJoCo Warp's"
+    impl_argument(
+        p,
+        "MJX's implementation for the throughput rows and the MJX tune (warp: MuJoCo Warp's"
         " kernels, needs warp-lang)",
     )
     p.add_argument(
@@ -271,6 +269,24 @@ def set_options(opt, options: list[tuple[str, int | float]]) -> list[str]:
     return [f"{name}={value}" for name, value in options]
 
 
+def mjx_impl(text: str) -> str:
+    """An argparse type: one of MJX's implementations, refused while the arguments are read where
+    its optional package is missing, so nothing is built first."""
+    if text not in cfg.MJX_IMPLS:
+        raise argparse.ArgumentTypeError(
+            f"--impl must be one of {', '.join(cfg.MJX_IMPLS)}, got {text!r}"
+        )
+    try:
+        cfg.require_mjx_impl(text)
+    except cfg.ConfigError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
+def impl_argument(p, help_text: str = "MJX's implementation") -> None:
+    p.add_argument("--impl", type=mjx_impl, default="jax", metavar="jax|warp", help=help_text)
+
+
 def option_argument(p) -> None:
     p.add_argument(
         "--option",
@@ -294,7 +310,6 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     args = parser().parse_args(argv)
-    cfg.require_mjx_impl(args.impl)
     if args.batches is None or args.tune_backends is None:
         import jax  # noqa: PLC0415
 

@@ -20,7 +20,7 @@ import numpy as np
 from exojax import config as cfg
 from exojax import rollout_mujoco
 from exojax.args import OneLineParser, int_at_least, parse_with_output_file, positive_int
-from exojax.experiments.bench import option_argument, particle_gains, set_options
+from exojax.experiments.bench import impl_argument, option_argument, particle_gains, set_options
 
 
 def main(argv=None) -> int:
@@ -30,15 +30,10 @@ def main(argv=None) -> int:
     )
     p.add_argument("--particles", type=positive_int("--particles"), default=8)
     p.add_argument("--out", type=pathlib.Path)
-    p.add_argument("--impl", default="jax", choices=cfg.MJX_IMPLS, help="MJX's implementation")
+    impl_argument(p)
     option_argument(p)
     args = parse_with_output_file(p, argv, "parity")
     if args is None:
-        return 2
-    try:
-        cfg.require_mjx_impl(args.impl)
-    except cfg.ConfigError as err:
-        print(f"exojax parity: error: {err}", file=sys.stderr)
         return 2
 
     from exojax import rollout_mjx, tune  # noqa: PLC0415

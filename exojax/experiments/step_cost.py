@@ -21,6 +21,7 @@ import sys
 
 from exojax import config as cfg
 from exojax.args import OneLineParser, parse_with_output_file, positive_int
+from exojax.experiments.bench import impl_argument
 
 # Instructions that only rename or bundle buffers: no kernel runs for them.
 FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
@@ -143,7 +144,7 @@ def compiled_rollout(task, impl: str, batch: int) -> str:
 def main(argv=None) -> int:
     p = OneLineParser(prog="python -m exojax.experiments.step_cost")
     p.add_argument("--out", type=pathlib.Path)
-    p.add_argument("--impl", default="jax", choices=cfg.MJX_IMPLS, help="MJX's implementation")
+    impl_argument(p)
     p.add_argument(
         "--batch", type=positive_int("--batch"), default=31, help="the rollout's simulations"
     )
@@ -153,11 +154,6 @@ def main(argv=None) -> int:
 
     from exojax import tune  # noqa: PLC0415
 
-    try:
-        cfg.require_mjx_impl(args.impl)
-    except cfg.ConfigError as err:
-        print(f"exojax step_cost: error: {err}", file=sys.stderr)
-        return 2
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
     jaxpr, compiled = traced_step(task, args.impl)
     jaxpr_ops = jaxpr_counts(jaxpr)
