@@ -25,6 +25,15 @@ def per_kind(values):
     return values[..., 0:3] + values[..., 3:6]
 
 
+def per_group(values, groups: int):
+    """(..., 6) per joint -> (..., groups): per joint kind (3, sides summed) or per joint (6)."""
+    if groups == 6:
+        return values
+    if groups != 3:
+        raise ValueError(f"groups must be 3 (joint kinds) or 6 (joints), got {groups}")
+    return per_kind(values)
+
+
 def _trapezoid(values: np.ndarray, dt: float) -> np.ndarray:
     return 0.5 * dt * (values[:-1] + values[1:]).sum(axis=0)
 

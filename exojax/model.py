@@ -16,7 +16,9 @@ import numpy as np
 
 from exojax import JOINT_NAMES, anthropometry
 
-MODEL_PATH = pathlib.Path(__file__).resolve().parent.parent / "models" / "exo_human.xml"
+# Package data (`models/` at the top of the repository is a link to it), so that an installed
+# wheel loads the same file.
+MODEL_PATH = pathlib.Path(__file__).resolve().parent / "models" / "exo_human.xml"
 GRAVITY = 9.81
 SIDES = ("l", "r")
 
@@ -186,8 +188,14 @@ def load_model(
 ) -> mujoco.MjModel:
     """The default model as written in `models/`, or rebuilt for another subject."""
     if subject is None and exo is None:
-        return mujoco.MjModel.from_xml_path(str(MODEL_PATH))
-    return build_spec(subject, exo).compile()
+        return compile_spec(mujoco.MjSpec.from_file(str(MODEL_PATH)))
+    return compile_spec(build_spec(subject, exo))
+
+
+def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Every model exojax runs is compiled here, so that what a rollout needs of every model
+    (such as room for per-simulation controller state) is set in one place."""
+    return spec.compile()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,6 +204,7 @@ class Addresses:
 
     qpos: np.ndarray  # (6,) int
     qvel: np.ndarray  # (6,) int
+    joint: np.ndarray  # (6,) int joint ids
     actuator: np.ndarray  # (6,) int
     torque_limit: np.ndarray  # (6,) N m, the actuators' ctrlrange
     trunk_z_qpos: int
@@ -204,7 +213,7 @@ class Addresses:
 
 def addresses(mj_model: mujoco.MjModel) -> Addresses:
     """Look up the six joints `hip_l knee_l ankle_l hip_r knee_r ankle_r` and their actuators."""
-    qpos, qvel, act = [], [], []
+    joint, qpos, qvel, act = [], [], [], []
     for name in JOINT_NAMES:
         j = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, name)
         a = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
@@ -212,6 +221,7 @@ def addresses(mj_model: mujoco.MjModel) -> Addresses:
             raise ModelError(f"model has no joint and actuator named {name!r}")
         if mj_model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
             raise ModelError(f"joint {name!r} is not a hinge")
+        joint.append(j)
         qpos.append(mj_model.jnt_qposadr[j])
         qvel.append(mj_model.jnt_dofadr[j])
         act.append(a)
@@ -224,6 +234,7 @@ def addresses(mj_model: mujoco.MjModel) -> Addresses:
     ]
     return Addresses(
         qpos=np.array(qpos),
+        joint=np.array(joint),
         qvel=np.array(qvel),
         actuator=act,
         torque_limit=mj_model.actuator_ctrlrange[act, 1].copy(),

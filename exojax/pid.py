@@ -53,5 +53,13 @@ def step(state: PIDState, error, gains, limit, dt: float, derivative_tau: float,
 
 
 def per_actuator(gains, xp=np):
-    """(..., 3, 3) joint kind x (Kp, Ki, Kd) -> (..., 6, 3): left and right share a kind's gains."""
+    """Gains per actuator (..., 6, 3) from gains per group (..., K, 3).
+
+    K = 3: one gain set per joint kind (hip, knee, ankle), shared by the left and right joint.
+    K = 6: one per joint, in `exojax.JOINT_NAMES` order (left and right tuned apart).
+    """
+    if gains.shape[-2] == 6:
+        return gains
+    if gains.shape[-2] != 3:
+        raise ValueError(f"gains must be (..., 3, 3) or (..., 6, 3), got {gains.shape}")
     return xp.concatenate([gains, gains], axis=-2)

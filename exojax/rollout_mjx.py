@@ -126,7 +126,7 @@ MATMUL_PRECISION = "highest"
 def make_rollout(
     task: Task, record: bool = False, unroll: int = 1, precision: str = MATMUL_PRECISION
 ):
-    """A pure `rollout(device, gains (3, 3)) -> ITAE (3,)` (and traces when `record`).
+    """A pure `rollout(device, gains (K, 3)) -> ITAE (K,)` (and traces when `record`), K = 3 or 6.
 
     `unroll` physics steps share one iteration of the compiled loop (fewer loop trips and
     kernel launches on a GPU, a larger program to compile). `precision` is JAX's matmul
@@ -175,7 +175,7 @@ def make_rollout(
         (_, _, itae, _, _, diverged), out = jax.lax.scan(
             body, carry, (device.qref, steps), unroll=unroll
         )
-        score = jnp.where(diverged, jnp.inf, metrics.per_kind(itae))
+        score = jnp.where(diverged, jnp.inf, metrics.per_group(itae, gains.shape[-2]))
         return (score, out) if record else score
 
     return rollout

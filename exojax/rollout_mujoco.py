@@ -58,7 +58,7 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
             if record:
                 rec["tau"][k] = force[:, adr.actuator]
                 rec["solver_niter"][k] = niter.max(axis=-1)  # the slowest island
-    score = np.where(diverged[:, None], np.inf, metrics.per_kind(itae))
+    score = np.where(diverged[:, None], np.inf, metrics.per_group(itae, gains.shape[-2]))
     return score, rec
 
 
@@ -67,11 +67,13 @@ def evaluate(task: Task, gains: np.ndarray, nthread: int = 0) -> np.ndarray:
 
     Args:
         task: the prepared task.
-        gains: (P, 3, 3) particle x joint kind (hip, knee, ankle) x (Kp, Ki, Kd).
+        gains: (P, K, 3) particle x gain group x (Kp, Ki, Kd): K = 3 joint kinds (hip, knee,
+            ankle; left and right share them) or K = 6 joints (`exojax.JOINT_NAMES` order).
         nthread: threads for the batch; 0 takes every core.
 
     Returns:
-        (P, 3) ITAE, left and right summed; +inf where the particle diverged.
+        (P, K) ITAE per group (for K = 3 left and right summed); +inf where the particle
+        diverged.
     """
     return _run(task, gains, nthread, record=False)[0]
 
@@ -82,7 +84,7 @@ def solver_iterations(task: Task, gains: np.ndarray) -> np.ndarray:
 
 
 def traces(task: Task, gains: np.ndarray) -> dict:
-    """Full traces of one gain set (3, 3): t (T,), qref q ctrl tau (T, 6), and the ITAE (3,)."""
+    """Full traces of one gain set (K, 3): t (T,), qref q ctrl tau (T, 6), and the ITAE (K,)."""
     score, rec = _run(task, np.asarray(gains)[None], nthread=1, record=True)
     return {
         "t": task.times,

@@ -1,8 +1,11 @@
 """What a rollout needs, prepared once on the host: the model, its addresses, the reference and
 the initial state. Both backends take a `Task` and obey one contract:
 
-    evaluate(task, gains (P, 3, 3)) -> ITAE (P, 3), +inf for a diverged particle
-    traces(task, gains (3, 3)) -> t, qref, q, ctrl, tau, ... for one gain set
+    evaluate(task, gains (P, K, 3)) -> ITAE (P, K), +inf for a diverged particle
+    traces(task, gains (K, 3)) -> t, qref, q, ctrl, tau, ... for one gain set
+
+K is 3 (a gain set per joint kind, shared by both legs, ITAE summed over the legs) or 6 (one per
+joint, `exojax.JOINT_NAMES` order).
 
 Sample k is taken at t_k = k dt, before physics step k; the command computed from it is held
 over that step. ITAE integrates the T samples by the trapezoidal rule.
