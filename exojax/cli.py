@@ -126,12 +126,13 @@ def evaluate(args) -> int:
 
 def user_errors() -> tuple[type[Exception], ...]:
     """The exceptions that mean bad input: reported in one line with exit status 2, no traceback."""
-    from exojax import evaluate, model, run_dir, zn  # noqa: PLC0415
+    from exojax import evaluate, gait_file, model, run_dir, zn  # noqa: PLC0415
 
     return (
         UsageError,
         cfg.ConfigError,
         evaluate.GainsError,
+        gait_file.GaitError,
         model.ModelError,
         run_dir.RunError,
         zn.ZNError,

@@ -15,7 +15,7 @@ import pathlib
 import tomllib
 import typing
 
-from exojax import anthropometry, model, swarm, task, trajectory, zn
+from exojax import anthropometry, gait_file, model, swarm, task, trajectory, zn
 
 BACKENDS = ("auto", "mjx", "mujoco")
 # MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
@@ -162,7 +162,25 @@ def load(path: str | pathlib.Path) -> Config:
         raise ConfigError(f"malformed config {path}: {err}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"malformed config {path}: not a table of tables")
-    return from_dict(raw)
+    return resolve_gait_file(from_dict(raw), path.parent)
+
+
+def resolve_gait_file(config: Config, folder: str | pathlib.Path) -> Config:
+    """`[gait] file` made absolute (a relative one is taken from `folder`, the config file's) and
+    read once, so that a bad file is refused in one line before anything runs.
+
+    Raises:
+        ConfigError: the file does not exist.
+        gait_file.GaitError: its contents fail a check (joint ranges are checked with the model).
+    """
+    if not config.gait.file:
+        return config
+    path = pathlib.Path(config.gait.file).expanduser()
+    path = (path if path.is_absolute() else pathlib.Path(folder) / path).resolve()
+    if not path.is_file():
+        raise ConfigError(f"gait.file not found: {path}")
+    gait_file.read_cycle(path)
+    return dataclasses.replace(config, gait=dataclasses.replace(config.gait, file=str(path)))
 
 
 def to_dict(config: Config) -> dict:

@@ -18,7 +18,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from exojax import metrics, model, trajectory
+from exojax import gait_file, metrics, model, trajectory
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,10 +58,26 @@ def make_task(
     gait: trajectory.GaitConfig | None = None,
     control: ControlConfig | None = None,
     steps: int | None = None,
+    cycle: trajectory.GaitCycle | None = None,
 ) -> Task:
-    """Prepare a tracking task on `mj_model` (its six joints follow the gait reference)."""
+    """Prepare a tracking task on `mj_model` (its six joints follow the gait reference).
+
+    Args:
+        cycle: the walking cycle; None reads the one `gait` names (its file, or the built-in
+            normative cycle). Either way it is checked against the model's joint ranges.
+
+    Raises:
+        gait_file.GaitError: a gait file that cannot be read, or a cycle outside the ranges.
+    """
     gait = gait or trajectory.default_gait_config()
     adr = model.addresses(mj_model)
-    qref = trajectory.reference_table(gait, mj_model.opt.timestep, steps)
+    # A joint without limits has range (0, 0) in MuJoCo: it bounds nothing.
+    limited = mj_model.jnt_limited[adr.joint].astype(bool)[:, None]
+    ranges = np.where(limited, mj_model.jnt_range[adr.joint], [-np.inf, np.inf])
+    if cycle is None:
+        cycle = gait_file.cycle_for(gait, ranges)
+    else:
+        gait_file.check_ranges(cycle, ranges, "the gait cycle")
+    qref = trajectory.reference_table(gait, cycle, mj_model.opt.timestep, steps)
     qpos0, qvel0 = model.initial_state(mj_model, qref[0])
     return Task(mj_model, adr, qref, qpos0, qvel0, control or default_control_config())

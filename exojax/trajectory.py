@@ -1,11 +1,14 @@
-"""Reference gait for the six joints.
+"""Reference gait for the six joints: one walking cycle, interpolated and time-scaled.
 
-The paper drives each joint with "two different functions, repeated periodically" over a walking
-cycle (its Table 4, which held them, is lost). Reconstruction: per joint one smooth function for
-stance and one for swing, joined with continuous value and slope, amplitudes inside normal gait
-ranges (hip -10..25 deg, knee 0..about 60 deg, ankle -15..10 deg), the right leg half a cycle
-behind the left. The knee flexes before toe-off and the ankle dorsiflexes in swing, so the swing
-foot clears the floor of the model with the trunk at standing height.
+A cycle is a table of sagittal joint angles at phases of the gait cycle (0 = left heel strike,
+1 = the next one): the built-in normative cycle (`exojax/models/normative_gait.csv`, normal
+walking from published data; its source is in `models/README.md`) or a user's own file
+(`exojax.gait_file`). Between the tabulated phases the angles follow a periodic cubic spline
+(`scipy.interpolate.CubicSpline(bc_type="periodic")`), so value, slope and curvature are
+continuous, across the cycle's end too. The cycle is time-scaled to `GaitConfig.period`. The
+right leg is the left half a cycle behind unless the cycle gives its own angles.
+
+This module is pure: it takes arrays, never reads files.
 """
 
 from __future__ import annotations
@@ -14,24 +17,16 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 
 @dataclasses.dataclass(frozen=True)
 class GaitConfig:
-    """One walking cycle's shape (angles in degrees) and the horizon."""
+    """Which walking cycle, how fast, and the horizon."""
 
-    period: float = 2.0  # s, slow gait on parallel bars
+    period: float = 2.0  # s per cycle: slow gait on parallel bars
     cycles: float = 4.0  # horizon = cycles * period
-    stance_fraction: float = 0.6  # of the cycle, from heel strike
-    hip_flexion: float = 25.0  # at heel strike and the end of swing
-    hip_extension: float = -10.0  # at toe-off
-    knee_loading: float = 15.0  # loading-response flexion, early stance
-    knee_toe_off: float = 35.0  # pre-swing flexion reached at toe-off
-    knee_swing: float = 60.0  # at mid-swing
-    preswing: float = 0.55  # fraction of stance after which the knee flexes for toe-off
-    ankle_dorsiflexion: float = 16.0  # stance bump (peak about 10 deg with the plantarflexion)
-    ankle_plantarflexion: float = 15.0  # reached at toe-off
-    ankle_swing: float = 12.0  # dorsiflexion bump in swing, for toe clearance
+    file: str = ""  # a gait CSV (exojax.gait_file); "" = the built-in normative cycle
 
     @property
     def duration(self) -> float:
@@ -42,61 +37,70 @@ def default_gait_config() -> GaitConfig:
     return GaitConfig()
 
 
-def _bump(u):
-    """0 -> 1 -> 0 on u in [0, 1], zero slope at both ends."""
-    return 0.5 * (1.0 - np.cos(2.0 * np.pi * u))
+@dataclasses.dataclass(frozen=True, eq=False)
+class GaitCycle:
+    """One walking cycle, tabulated.
 
-
-def _smooth_step(u):
-    """0 -> 1 on u in [0, 1], zero slope at both ends."""
-    return u - np.sin(2.0 * np.pi * u) / (2.0 * np.pi)
-
-
-def joint_angles(phase: np.ndarray, gait: GaitConfig) -> np.ndarray:
-    """Hip, knee and ankle angles (rad) of one leg at gait phase in [0, 1): (..., 3).
-
-    Every piece starts and ends with zero slope, so stance and swing join with continuous
-    value and slope.
+    Attributes:
+        phase: (N,) increasing, within [0, 1); 0 is the left heel strike.
+        left: (N, 3) rad, hip knee ankle of the left leg at those phases (flexion and
+            dorsiflexion positive).
+        right: (N, 3) rad, the right leg at the same instants; None: the left leg's angles half
+            a cycle later (a symmetric gait).
     """
-    s = gait.stance_fraction
-    stance = phase < s
-    u = np.clip(phase / s, 0.0, 1.0)  # progress through stance
-    v = np.clip((phase - s) / (1.0 - s), 0.0, 1.0)  # progress through swing
-    mid = 0.5 * (gait.hip_flexion + gait.hip_extension)
-    half = 0.5 * (gait.hip_flexion - gait.hip_extension)
-    hip = np.where(stance, mid + half * np.cos(np.pi * u), mid - half * np.cos(np.pi * v))
-    pre = gait.preswing
-    knee_stance = gait.knee_loading * _bump(np.clip(u / pre, 0.0, 1.0)) + (
-        gait.knee_toe_off * _smooth_step(np.clip((u - pre) / (1.0 - pre), 0.0, 1.0))
-    )
-    knee_swing = gait.knee_toe_off * (1.0 - _smooth_step(v)) + (
-        gait.knee_swing - 0.5 * gait.knee_toe_off
-    ) * _bump(v)
-    knee = np.where(stance, knee_stance, knee_swing)
-    drop = gait.ankle_plantarflexion
-    ankle = np.where(
-        stance,
-        gait.ankle_dorsiflexion * _bump(u) - drop * _smooth_step(u),
-        -drop * (1.0 - _smooth_step(v)) + gait.ankle_swing * _bump(v),
-    )
-    return np.radians(np.stack([hip, knee, ankle], axis=-1))
+
+    phase: np.ndarray
+    left: np.ndarray
+    right: np.ndarray | None = None
+
+    @property
+    def symmetric(self) -> bool:
+        return self.right is None
 
 
-def reference(t: np.ndarray, gait: GaitConfig) -> np.ndarray:
-    """Joint references at times t (s): (len(t), 6) in the order hip_l knee_l ankle_l hip_r ...
+def _periodic_spline(phase: np.ndarray, values: np.ndarray) -> CubicSpline:
+    """The periodic cubic spline through (phase, values) over one cycle of length 1."""
+    knots = np.append(phase, phase[0] + 1.0)
+    closed = np.concatenate([values, values[:1]], axis=0)
+    return CubicSpline(knots, closed, axis=0, bc_type="periodic")
 
-    The left leg strikes the heel at t = 0; the right leg is half a cycle behind.
+
+def cycle_angles(phase: np.ndarray, cycle: GaitCycle) -> np.ndarray:
+    """Both legs' angles (rad) at gait phases: (len(phase), 6), hip_l knee_l ankle_l hip_r ...
+
+    Args:
+        phase: (T,) phases of the cycle, any real values (taken modulo 1).
+        cycle: the tabulated cycle.
     """
-    phase_left = np.mod(t / gait.period, 1.0)
-    phase_right = np.mod(t / gait.period + 0.5, 1.0)
-    return np.concatenate([joint_angles(phase_left, gait), joint_angles(phase_right, gait)], -1)
+    phase = np.asarray(phase, dtype=float)
+    start = cycle.phase[0]
+
+    def wrap(p):
+        # Into the spline's own interval [start, start + 1).
+        return start + np.mod(p - start, 1.0)
+
+    if cycle.right is None:
+        leg = _periodic_spline(cycle.phase, cycle.left)
+        return np.concatenate([leg(wrap(phase)), leg(wrap(phase - 0.5))], axis=-1)
+    both = _periodic_spline(cycle.phase, np.concatenate([cycle.left, cycle.right], axis=-1))
+    return both(wrap(phase))
+
+
+def reference(t: np.ndarray, cycle: GaitCycle, period: float) -> np.ndarray:
+    """Joint references (rad) at times t (s): (len(t), 6), in `exojax.JOINT_NAMES` order.
+
+    The left leg strikes the heel at t = 0, and the cycle repeats every `period` seconds.
+    """
+    return cycle_angles(np.asarray(t, dtype=float) / period, cycle)
 
 
 def horizon_steps(gait: GaitConfig, dt: float) -> int:
     return int(math.floor(gait.duration / dt + 0.5))
 
 
-def reference_table(gait: GaitConfig, dt: float, steps: int | None = None) -> np.ndarray:
-    """The reference sampled at every control step: (steps, 6)."""
+def reference_table(
+    gait: GaitConfig, cycle: GaitCycle, dt: float, steps: int | None = None
+) -> np.ndarray:
+    """The reference sampled at every control step t_k = k dt: (steps, 6) rad."""
     steps = horizon_steps(gait, dt) if steps is None else steps
-    return reference(np.arange(steps) * dt, gait)
+    return reference(np.arange(steps) * dt, cycle, gait.period)

@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import JOINT_NAMES, model, task, trajectory
+from exojax import JOINT_NAMES, gait_file, model, task, trajectory
 from exojax.anthropometry import Subject
 
 HEIGHT, MASS = 1.755, 74.2  # the paper's subject
@@ -274,8 +274,9 @@ def test_model_lacking_a_joint_raises_model_error(edit, mj_model):
 @pytest.mark.parametrize("phase", np.linspace(0.0, 0.95, 20))
 def test_initial_state_keeps_every_foot_sphere_clear_of_the_floor(mj_model, phase):
     """initial_state puts every foot sphere at least 1 mm above the floor, and no lower."""
-    gait = trajectory.default_gait_config()
-    q = trajectory.reference(np.array([phase * gait.period]), gait)[0]
+    q = trajectory.cycle_angles(
+        np.array([phase]), gait_file.cycle_for(trajectory.default_gait_config())
+    )[0]
     qpos, qvel = model.initial_state(mj_model, q)
     adr = model.addresses(mj_model)
     np.testing.assert_array_equal(qpos[adr.qpos], q)
