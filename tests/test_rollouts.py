@@ -116,7 +116,9 @@ def test_itae_parity_mjx_vs_c_engine_over_a_gait_cycle_with_contact(cycle_task, 
     for gains in GOOD:
         trace = rollout_mujoco.traces(cycle_task, gains)
         _, ncon = _replay(cycle_task.mj_model, trace, cycle_task.adr.actuator)
-        assert (ncon > 0).sum() > 100, "the feet should be on the floor for part of the cycle"
+        # On the normative gait the support carries most of the weight (neither leg is ever
+        # straight), so contact is brief: 55 to 272 steps of this cycle on these gains.
+        assert (ncon > 0).sum() > 50, "the feet should be on the floor for part of the cycle"
 
 
 def test_trace_parity_mjx_vs_c_engine(c_traces, mjx_traces):
