@@ -139,12 +139,14 @@ def _phases(path, clock: str, x: np.ndarray, lines: list[int]) -> tuple[np.ndarr
     return x, closes
 
 
-def _check_closure(path, names, angles: np.ndarray, line: int) -> None:
+def _check_closure(path, clock: str, names, angles: np.ndarray, line: int) -> None:
     gap = np.abs(angles[-1] - angles[0])
     worst = int(np.argmax(gap))
     if gap[worst] > CLOSURE_TOLERANCE_DEG:
+        # With a time column every file has a closing row: say so, it may come as a surprise.
+        which = "the last row ends the cycle and" if clock == "time" else "the closing row"
         raise GaitError(
-            f"{path} line {line}: the closing row must repeat the first within "
+            f"{path} line {line}: {which} must repeat the first within "
             f"{CLOSURE_TOLERANCE_DEG:g} deg, column {names[worst]} differs by {gap[worst]:.3g} deg"
         )
 
@@ -180,7 +182,7 @@ def read_cycle(path: str | pathlib.Path, ranges: np.ndarray | None = None) -> tr
             f"{path}: {in_cycle} rows in the cycle, a spline through it needs at least {MIN_ROWS}"
         )
     if closes:
-        _check_closure(path, angle_names, angles, lines[-1])
+        _check_closure(path, clock, angle_names, angles, lines[-1])
         phase, angles, lines = phase[:-1], angles[:-1], lines[:-1]
     radians = np.radians(angles)
     radians.setflags(write=False)  # a cycle may be shared (the built-in one is read once)

@@ -183,6 +183,13 @@ def test_a_closing_row_beyond_the_tolerance_is_refused(write):
     gait_file.read_cycle(write(_csv(near), "near.csv"))
 
 
+def test_a_time_file_whose_last_row_does_not_close_is_refused(write):
+    """With a time column the last row ends the cycle, so it must repeat the first row."""
+    timed = [(1.1 * r[0], *r[1:]) for r in ROWS]  # no closing row: the last row is at 0.9625 s
+    message = _refused(write(_csv(timed, "time,hip,knee,ankle")), r"line 9: the last row ends")
+    assert "column knee differs by 5 deg" in message
+
+
 def test_too_few_rows_are_refused(write):
     """Three rows in the cycle are too few for the spline (four needed)."""
     _refused(write(_csv(ROWS[:3])), r"3 rows in the cycle, a spline through it needs at least 4")
