@@ -120,8 +120,6 @@ def _phases(path, clock: str, x: np.ndarray, lines: list[int]) -> tuple[np.ndarr
                 f"(the row before has {x[i - 1]:g})"
             )
     if clock == "time":
-        if len(x) < 2:
-            raise GaitError(f"{path}: a time column needs rows that span the cycle")
         return (x - x[0]) / (x[-1] - x[0]), True
     if x[0] < 0.0:
         raise GaitError(f"{path} line {lines[0]}: phase {x[0]:g} is below 0")
@@ -171,6 +169,10 @@ def read_cycle(path: str | pathlib.Path, ranges: np.ndarray | None = None) -> tr
         raise GaitError(f"{path}: no header row (columns phase or time, hip, knee, ankle)")
     (header_line, header), rows = rows[0], rows[1:]
     clock, angle_names = _columns(path, header, header_line)
+    if len(rows) < MIN_ROWS:
+        raise GaitError(
+            f"{path}: {len(rows)} rows in the cycle, a spline through it needs at least {MIN_ROWS}"
+        )
     table = _numbers(path, header, rows)
     lines = [line for line, _ in rows]
     x = table[:, header.index(clock)]

@@ -198,8 +198,9 @@ def test_too_few_rows_are_refused(write):
 
 
 def test_a_file_without_rows_is_refused(write):
-    """Only comments: no header."""
+    """Only comments: no header; a header alone: no rows."""
     _refused(write("# nothing here\n"), r"no header row")
+    _refused(write(HEADER + "\n", "header.csv"), r"0 rows in the cycle")
 
 
 def test_a_missing_file_is_refused(tmp_path):
