@@ -2,11 +2,12 @@
 of normal gait at their published phases and sizes, smoothness and periodicity across the cycle's
 end, the right leg half a cycle behind, and sampling."""
 
+import mujoco
 import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from exojax import gait_file, trajectory
+from exojax import gait_file, model, trajectory
 
 GAIT = trajectory.default_gait_config()
 CYCLE = gait_file.cycle_for(GAIT)
@@ -165,3 +166,27 @@ def test_reference_table_samples_the_horizon():
     assert table.shape == (4000, 6)
     np.testing.assert_array_equal(table, _ref(np.arange(4000) * dt))
     assert trajectory.reference_table(GAIT, CYCLE, dt, steps=10).shape == (10, 6)
+
+
+def test_swing_toe_clears_the_floor_in_mid_swing_on_the_model():
+    """With the stance leg setting the trunk height (the lowest foot sphere on the floor), the
+    swing foot stays above the floor through mid-swing: 1.7 mm at its closest, at 80 % of its
+    cycle (models/README.md, Reference gait)."""
+    mj_model = model.load_model()
+    mj_data = mujoco.MjData(mj_model)
+    adr = model.addresses(mj_model)
+    phase = np.linspace(0.0, 1.0, 500, endpoint=False)
+    heights = []
+    for q in trajectory.cycle_angles(phase, CYCLE):
+        mj_data.qpos[:] = mj_model.qpos0
+        mj_data.qpos[adr.qpos] = q
+        mujoco.mj_kinematics(mj_model, mj_data)
+        g = adr.contact_geoms  # heel_l toe_l heel_r toe_r
+        heights.append(mj_data.geom_xpos[g, 2] - mj_model.geom_size[g, 0])
+    heights = np.array(heights)
+    above = heights - heights.min(axis=1, keepdims=True)  # the stance leg on the floor
+    left = above[:, :2].min(axis=1)
+    mid_swing = (phase > 0.7) & (phase < 0.88)
+    closest = np.flatnonzero(mid_swing)[np.argmin(left[mid_swing])]
+    assert 1.0e-3 < left[closest] < 3.0e-3
+    assert abs(phase[closest] - 0.80) < 0.02
