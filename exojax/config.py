@@ -1,9 +1,9 @@
 """A run's configuration: frozen dataclasses of scalars, read from TOML and checked strictly.
 
 An experiment file (`experiments/*.toml`) has one table per part, each optional:
-`[run]` (mode, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[swarm]`, `[zn]`; its
-keys are the fields of the matching dataclass. Anything unknown or mistyped is a `ConfigError`
-with one line naming the key, never a silent default.
+`[run]` (mode, sides, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[swarm]`,
+`[zn]`; its keys are the fields of the matching dataclass. Anything unknown or mistyped is a
+`ConfigError` with one line naming the key, never a silent default.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pathlib
 import tomllib
 import typing
 
-from exojax import anthropometry, model, swarm, task, trajectory, zn
+from exojax import anthropometry, gainset, model, swarm, task, trajectory, zn
 
 BACKENDS = ("auto", "mjx", "mujoco")
 # MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
@@ -37,6 +37,10 @@ class RunConfig:
     backend: str = "auto"
     steps: int = 0  # physics steps of the horizon; 0 takes the gait's cycles
     mjx_impl: str = "jax"  # the physics MJX runs, where the backend is MJX
+    # "shared": left and right joints of a kind share one gain set (3 sets, ITAE summed over the
+    # legs); "separate": each joint is tuned apart on its own ITAE (6 sets), for a patient with
+    # one weaker side.
+    sides: str = "shared"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,6 +100,10 @@ def validate(config: Config) -> Config:
         (config.swarm.method in ("apso", "pso"), "swarm.method must be 'apso' or 'pso'"),
         (config.run.mode in swarm.MODES, f"run.mode must be one of {', '.join(swarm.MODES)}"),
         (config.run.backend in BACKENDS, f"run.backend must be one of {', '.join(BACKENDS)}"),
+        (
+            config.run.sides in gainset.SIDES,
+            f"run.sides must be one of {', '.join(gainset.SIDES)}",
+        ),
         (config.run.steps >= 0, "run.steps must be 0 (whole gait) or more"),
         (
             config.run.mjx_impl in MJX_IMPLS,
@@ -173,7 +181,7 @@ def to_dict(config: Config) -> dict:
 def override(config: Config, **changes) -> Config:
     """Command-line overrides: `override(c, particles=8)`; None leaves a field as it is."""
     swarm_keys = {"particles", "iterations", "method"}
-    run_keys = {"seed", "backend", "mode", "steps", "mjx_impl"}
+    run_keys = {"seed", "backend", "mode", "steps", "mjx_impl", "sides"}
     sw = {k: v for k, v in changes.items() if k in swarm_keys and v is not None}
     rn = {k: v for k, v in changes.items() if k in run_keys and v is not None}
     unknown = set(changes) - swarm_keys - run_keys

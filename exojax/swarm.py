@@ -7,7 +7,8 @@ the social coefficient rises and c1 + c2 stays 4. The paper's equations were los
 copy, so the schedule formulas are a reconstruction from its prose.
 
 Shapes: G swarms (a plain batch axis), P particles, D dimensions. The paper runs one swarm
-per joint (G = 3, D = 3 for Kp, Ki, Kd); a joint mode runs one swarm over all nine gains.
+per joint kind (G = 3, D = 3 for Kp, Ki, Kd); with the sides tuned apart there is one per joint
+(G = 6); a joint mode runs one swarm over all the gains (D = 9, or 18 with separate sides).
 
 Example:
     >>> import jax, jax.numpy as jnp
@@ -212,58 +213,63 @@ def _check_mode(mode: str) -> None:
 def to_gains(position: jax.Array, mode: str, context: jax.Array | None = None) -> jax.Array:
     """Maps swarm positions to one gain set per rollout.
 
+    K gain groups (3 joint kinds, or 6 joints when the sides are tuned apart) and G swarms:
+    G = K for ``"per_joint"`` and ``"cooperative"``, G = 1 over all 3 K gains for ``"joint"``.
+
     Args:
-        position: (3, P, 3) for ``"per_joint"`` and ``"cooperative"``, (1, P, 9) for ``"joint"``.
+        position: (K, P, 3) for ``"per_joint"`` and ``"cooperative"``, (1, P, 3 K) for
+            ``"joint"``.
         mode: ``"per_joint"``, ``"joint"`` or ``"cooperative"``.
-        context: (3, 3), the swarms' global bests; used by ``"cooperative"`` only.
+        context: (K, 3), the swarms' global bests; used by ``"cooperative"`` only.
 
     Returns:
-        (P, 3, 3) gains, joint (hip, knee, ankle) x (Kp, Ki, Kd). In per-joint mode particle p
-        of every swarm shares rollout p: ``gains[p, j] = position[j, p]``. In cooperative mode
-        (3 P, 3, 3): rollout ``j * P + p`` runs the other joints at their global bests and joint
-        j at particle p (van den Bergh & Engelbrecht 2004, CPSO-S), so every swarm is scored
-        with the gains its best will finally be used with.
+        (P, K, 3) gains, group x (Kp, Ki, Kd). In per-joint mode particle p of every swarm
+        shares rollout p: ``gains[p, j] = position[j, p]``. In cooperative mode (K P, K, 3):
+        rollout ``j * P + p`` runs the other groups at their global bests and group j at particle
+        p (van den Bergh & Engelbrecht 2004, CPSO-S), so every swarm is scored with the gains its
+        best will finally be used with.
     """
     _check_mode(mode)
     if mode == "per_joint":
         return jnp.swapaxes(position, 0, 1)
     if mode == "joint":
-        return position[0].reshape(position.shape[1], 3, 3)
+        return position[0].reshape(position.shape[1], -1, 3)
     swarms, particles = position.shape[:2]
-    own = jnp.eye(swarms, dtype=bool)[:, None, :, None]  # (G, 1, joint, 1): joint j is swarm j's
+    own = jnp.eye(swarms, dtype=bool)[:, None, :, None]  # (G, 1, group, 1): group j is swarm j's
     gains = jnp.where(own, position[:, :, None, :], context[None, None])
     return gains.reshape(swarms * particles, swarms, position.shape[2])
 
 
 def to_fitness(itae: jax.Array, mode: str) -> jax.Array:
-    """Maps per-joint ITAE of each rollout to swarm fitness.
+    """Maps the ITAE per group of each rollout to swarm fitness.
 
     Args:
-        itae: (P, 3) ITAE per rollout and joint (hip, knee, ankle); (3 P, 3) when cooperative.
-        mode: ``"per_joint"`` and ``"cooperative"`` (each swarm scored by its own joint) or
+        itae: (P, K) ITAE per rollout and group (joint kind or joint); (K P, K) when
+            cooperative.
+        mode: ``"per_joint"`` and ``"cooperative"`` (each swarm scored by its own group) or
             ``"joint"`` (the sum).
 
     Returns:
-        (3, P) or (1, P) fitness.
+        (K, P) or (1, P) fitness.
     """
     _check_mode(mode)
     if mode == "per_joint":
         return jnp.swapaxes(itae, 0, 1)
     if mode == "joint":
         return jnp.sum(itae, axis=-1)[None]
-    joints = itae.shape[-1]
-    own = jnp.arange(joints)
-    return itae.reshape(joints, -1, joints)[own, :, own]
+    groups = itae.shape[-1]
+    own = jnp.arange(groups)
+    return itae.reshape(groups, -1, groups)[own, :, own]
 
 
 def best_set(global_position: jax.Array, mode: str) -> jax.Array:
-    """The swarms' global bests as one gain set (3, 3)."""
+    """The swarms' global bests, (K, 3) or (1, 3 K), as one gain set (K, 3)."""
     _check_mode(mode)
-    return global_position.reshape(3, 3)
+    return global_position.reshape(-1, 3)
 
 
 def uniform_position(gains: jax.Array, mode: str, particles: int):
-    """(position, global_position) for which every rollout of `to_gains` runs `gains` (3, 3)."""
+    """(position, global_position) for which every rollout of `to_gains` runs `gains` (K, 3)."""
     center = swarm_center(gains, mode)
     return jnp.broadcast_to(
         center[:, None, :], (center.shape[0], particles, center.shape[1])
@@ -271,15 +277,15 @@ def uniform_position(gains: jax.Array, mode: str, particles: int):
 
 
 def swarm_center(zn_gains: jax.Array, mode: str) -> jax.Array:
-    """Maps Z-N gains to swarm centres.
+    """Maps a gain set (the Z-N gains) to swarm centres.
 
     Args:
-        zn_gains: (3, 3) joint x (Kp, Ki, Kd).
-        mode: ``"per_joint"`` or ``"joint"``.
+        zn_gains: (K, 3) group x (Kp, Ki, Kd), K = 3 joint kinds or 6 joints.
+        mode: ``"per_joint"``, ``"cooperative"`` or ``"joint"``.
 
     Returns:
-        (3, 3) or (1, 9) centres for :func:`init`.
+        (K, 3) or, for ``"joint"``, (1, 3 K) centres for :func:`init`.
     """
     _check_mode(mode)
     zn_gains = jnp.asarray(zn_gains)
-    return zn_gains.reshape(1, 9) if mode == "joint" else zn_gains
+    return zn_gains.reshape(1, -1) if mode == "joint" else zn_gains

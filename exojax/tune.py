@@ -20,7 +20,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from exojax import JOINT_KINDS, checkpoint, engine_choice, rollout_mujoco, run_dir, swarm, zn
+from exojax import (
+    JOINT_KINDS,
+    JOINT_NAMES,
+    checkpoint,
+    engine_choice,
+    gainset,
+    metrics,
+    rollout_mujoco,
+    run_dir,
+    swarm,
+    zn,
+)
 from exojax import config as cfg
 from exojax.task import Task
 
@@ -32,9 +43,10 @@ def accelerator_present() -> bool:
     return jax.default_backend() != "cpu"
 
 
-def rollouts_per_iteration(mode: str, particles: int) -> int:
-    """The batch of one iteration: every particle's rollout and the swarms' bests together."""
-    return (3 if mode == "cooperative" else 1) * particles + 1
+def rollouts_per_iteration(mode: str, particles: int, groups: int = 3) -> int:
+    """The batch of one iteration: every particle's rollout and the swarms' bests together; a
+    cooperative run rolls each of its `groups` swarms' particles out apart."""
+    return (groups if mode == "cooperative" else 1) * particles + 1
 
 
 def throughput_table() -> dict:
@@ -59,7 +71,9 @@ def choose_backend(
     return engine_choice.choose(
         engine_choice.figures_of(throughput_table(), impl),
         None if accelerator is None else engine_choice.table_key(accelerator, impl),
-        rollouts_per_iteration(config.run.mode, config.swarm.particles),
+        rollouts_per_iteration(
+            config.run.mode, config.swarm.particles, gainset.groups_of(config.run.sides)
+        ),
         steps,
         config.swarm.iterations,
         os.cpu_count() or 1,
@@ -74,7 +88,7 @@ def device_name(backend: str) -> str:
 
 
 def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callable, Callable]:
-    """`(iteration(state, key) -> (state, key, itae), score(state, gain sets) -> (n, 3))`.
+    """`(iteration(state, key) -> (state, key, itae), score(state, gain sets (n, K, 3)) -> (n, K))`.
 
     Every iteration also rolls out the swarms' current bests together (the last row of its
     ITAE): in per-joint mode those bests were each scored beside other swarms' particles, never
@@ -85,7 +99,8 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
     if backend == "mjx":
         from exojax import rollout_mjx  # noqa: PLC0415  (MJX loads only where it runs)
 
-        batch = rollouts_per_iteration(mode, swarm_config.particles)
+        groups = gainset.groups_of(config.run.sides)
+        batch = rollouts_per_iteration(mode, swarm_config.particles, groups)
         device = rollout_mjx.put(task, config.run.mjx_impl, batch)
         rollout = jax.vmap(rollout_mjx.make_rollout(task), in_axes=(None, 0))
 
@@ -135,12 +150,83 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
 
 
 def best_gains(state: swarm.SwarmState, mode: str) -> np.ndarray:
-    """The global best of every swarm as one gain set (3, 3)."""
+    """The global best of every swarm as one gain set (K, 3)."""
     return np.asarray(swarm.best_set(state.global_position, mode), dtype=float)
 
 
-def swarm_names(mode: str) -> tuple[str, ...]:
-    return ("total",) if mode == "joint" else JOINT_KINDS
+def swarm_names(mode: str, groups: int = 3) -> tuple[str, ...]:
+    """History's name of each swarm: one per joint kind (3) or joint (6), or "total" for one."""
+    return ("total",) if mode == "joint" else gainset.group_names(groups)
+
+
+def controller(task: Task) -> dict:
+    """The controller the gains were tuned in, beyond the gains: what a robot must reproduce."""
+    return {
+        "control_period_s": task.dt,
+        "derivative_tau_s": task.control.derivative_tau,
+        "antiwindup": "conditional_integration",
+        "torque_limit_nm": dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)),
+    }
+
+
+class _Loop:
+    """What the iterations carry and every checkpoint holds: the swarms, the key, the best set
+    rolled out together, and the history (saved beside the checkpoint)."""
+
+    def __init__(self, config: cfg.Config, zn_gains: np.ndarray):
+        mode, groups = config.run.mode, len(zn_gains)
+        key = jax.random.key(config.run.seed)
+        key, key_init = jax.random.split(key)
+        center = jnp.asarray(swarm.swarm_center(jnp.asarray(zn_gains, jnp.float32), mode))
+        self.state = swarm.init(key_init, center, config.swarm)
+        self.key = key
+        # The lowest-total gain set yet rolled out as one set (the first is Z-N itself).
+        # float64 whatever the engine, so that a restored record compares as the live one did.
+        self.combined = {"gains": np.asarray(zn_gains, np.float32), "itae": np.full(groups, np.inf)}
+        self.names = swarm_names(mode, groups)
+        self.history = {
+            "best": {n: [] for n in self.names},
+            "combined": [],
+            "w": [],
+            "c1": [],
+            "c2": [],
+            "iteration_s": [],
+            "elapsed_s": [],
+        }
+
+    def snapshot(self) -> dict:
+        return {
+            "swarm": self.state,
+            "key": checkpoint.key_data(self.key),
+            "combined": self.combined,
+        }
+
+    def restore(self, checkpoints: checkpoint.Checkpoints) -> int:
+        """Take the last checkpoint's state, if there is one; the first iteration left to run."""
+        last = checkpoints.latest()
+        if last is None:
+            return 0
+        restored, self.history = checkpoints.restore(last, self.snapshot())
+        self.state = swarm.SwarmState(*restored["swarm"])
+        self.key = jax.random.wrap_key_data(jnp.asarray(restored["key"]))
+        self.combined = {k: np.asarray(v) for k, v in restored["combined"].items()}
+        return last + 1
+
+    def record(self, k: int, config: cfg.Config, positions_before, together, seconds, elapsed):
+        """Iteration k's history: the swarms' bests, the best set rolled out together, w c1 c2."""
+        if together.sum() < self.combined["itae"].sum():
+            bests = np.asarray(swarm.best_set(positions_before, config.run.mode), np.float32)
+            self.combined = {"gains": bests, "itae": together}
+        history = self.history
+        history["combined"].append(float(self.combined["itae"].sum()))
+        best = dict(zip(self.names, map(float, np.asarray(self.state.global_fitness)), strict=True))
+        for n in self.names:
+            history["best"][n].append(best[n])
+        for name, schedule in zip(("w", "c1", "c2"), swarm.schedules(config.swarm), strict=True):
+            history[name].append(float(schedule(k)))
+        history["iteration_s"].append(seconds)
+        history["elapsed_s"].append(elapsed)
+        return best
 
 
 def run(
@@ -154,159 +240,151 @@ def run(
 ) -> dict:
     """Tune, writing the run directory; returns result.json's content.
 
+    Stages: prepare (refusals, the engine, the run directory), seed (Z-N, the swarms), iterate
+    (checkpointed every iteration) and finish (re-score the candidates, write the outputs).
+
     Args:
         stop_after: end (as if killed) after this many iterations of this invocation: for tests.
         zn_result: a Z-N result to seed from (as `zn.run_zn` returns it), so that several runs
             share one Z-N stage; None runs the stage (or reads the run's zn.json on resume).
     """
     out = pathlib.Path(out)
+    task, choice = _prepare(config, out, resume, force)
+    started = time.perf_counter()
+    zn_result = _zn_stage(out, task, config, zn_result)
+    # Z-N is per joint kind: with the sides apart, its gains seed both sides.
+    zn_gains = gainset.GainSet(zn.zn_array(zn_result))
+    zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
+    loop = _Loop(config, zn_gains)
+    iteration, score = make_iteration(task, config, choice.backend)
+    checkpoints = checkpoint.Checkpoints(out / "checkpoints")
+    try:
+        start = loop.restore(checkpoints)
+        # Time spent by earlier invocations of a resumed run (the pause between is not counted).
+        elapsed = loop.history["elapsed_s"]
+        earlier = elapsed[-1] if elapsed else 0.0
+        origin = started - earlier
+        finished = _iterate(
+            loop,
+            iteration,
+            checkpoints,
+            config,
+            choice.backend,
+            start,
+            stop_after,
+            progress,
+            origin,
+        )
+    finally:
+        checkpoints.close()
+    if not finished:  # stop_after: end as if killed here
+        return {}
+    wall_s = time.perf_counter() - origin
+    return _finish(out, loop, score, config, task, choice, zn_gains, zn_result, wall_s)
+
+
+def _prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
+    """Refuse what cannot run before a file is written; the task, the engine, the directory."""
     run_dir.check(out, resume, force)
     task = cfg.build_task(config)
     choice = choose_backend(config, task.steps, run_dir.started_backend(out) if resume else None)
-    backend = choice.backend
-    if backend == "mjx":
+    if choice.backend == "mjx":
         cfg.require_mjx_impl(config.run.mjx_impl)
     run_dir.prepare(out, config, choice, resume, force)
-    started = time.perf_counter()
-    mode, swarm_config = config.run.mode, config.swarm
+    return task, choice
 
+
+def _zn_stage(out: pathlib.Path, task: Task, config: cfg.Config, zn_result: dict | None) -> dict:
+    """The run's Z-N result: its zn.json where it has one, else the one given, else computed."""
     if (out / "zn.json").exists():
-        zn_result = json.loads((out / "zn.json").read_text())
-    else:
-        zn_result = zn_result or zn.run_zn(task.mj_model, config.zn)
-        (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
-    zn_gains = zn.zn_array(zn_result)
+        return json.loads((out / "zn.json").read_text())
+    zn_result = zn_result or zn.run_zn(task.mj_model, config.zn)
+    (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
+    return zn_result
 
-    key = jax.random.key(config.run.seed)
-    key, key_init = jax.random.split(key)
-    center = jnp.asarray(swarm.swarm_center(jnp.asarray(zn_gains, jnp.float32), mode))
-    state = swarm.init(key_init, center, swarm_config)
-    w_of, c1_of, c2_of = swarm.schedules(swarm_config)
-    names = swarm_names(mode)
-    history = {
-        "best": {n: [] for n in names},
-        "combined": [],
-        "w": [],
-        "c1": [],
-        "c2": [],
-        "iteration_s": [],
-        "elapsed_s": [],
-    }
-    # The lowest-total gain set yet rolled out as one set (the first is Z-N itself).
-    # float64 whatever the engine, so that a restored record compares as the live one did.
-    combined = {"gains": np.asarray(zn_gains, np.float32), "itae": np.full(3, np.inf)}
 
-    def snapshot():
-        return {"swarm": state, "key": checkpoint.key_data(key), "combined": combined}
+def _iterate(
+    loop, iteration, checkpoints, config, backend, start, stop_after, progress, origin
+) -> bool:
+    """Iterations `start` .. K - 1, checkpointed; False where `stop_after` ended them first.
 
-    checkpoints = checkpoint.Checkpoints(out / "checkpoints")
-    try:
-        start = 0
-        if (last := checkpoints.latest()) is not None:
-            restored, history = checkpoints.restore(last, snapshot())
-            state = swarm.SwarmState(*restored["swarm"])
-            key = jax.random.wrap_key_data(jnp.asarray(restored["key"]))
-            combined = {k: np.asarray(v) for k, v in restored["combined"].items()}
-            start = last + 1
-        # Time spent by earlier invocations of a resumed run (the pause between is not counted).
-        earlier = history["elapsed_s"][-1] if history.get("elapsed_s") else 0.0
-        iteration, score = make_iteration(task, config, backend)
-        total = swarm_config.iterations
-        last = total if stop_after is None else min(total, start + stop_after)
+    `origin` is the perf_counter at which the run's first invocation would have started, so
+    that history's elapsed time adds up across a resume.
+    """
+    total = config.swarm.iterations
+    last = total if stop_after is None else min(total, start + stop_after)
 
-        def launch(k, state, key):
-            # The bests fed to iteration k (on the device, not waited for) and its outputs.
-            return (state.global_position, iteration(state, key)) if k < last else None
+    def launch(k, state, key):
+        # The bests fed to iteration k (on the device, not waited for) and its outputs.
+        return (state.global_position, iteration(state, key)) if k < last else None
 
-        # On MJX iteration k+1 is queued on the device before iteration k's results are read
-        # back and checkpointed: JAX dispatches asynchronously, so this host work overlaps the
-        # device's next rollout instead of stalling it. The C engine's iteration runs where it
-        # is called, so there it comes after the checkpoint (a kill loses no finished iteration).
-        ahead = backend == "mjx"
-        tick = time.perf_counter()
-        pending = launch(start, state, key)
-        for k in range(start, total):
-            if pending is None:  # stop_after: end as if killed here
-                return {}
-            positions_before, (state, key, itae) = pending
-            if ahead:
-                pending = launch(k + 1, state, key)
-            together = np.asarray(itae[-1], np.float64)  # waits for iteration k
-            if together.sum() < combined["itae"].sum():
-                bests_before = np.asarray(swarm.best_set(positions_before, mode), np.float32)
-                combined = {"gains": bests_before, "itae": together}
-            history["combined"].append(float(combined["itae"].sum()))
-            best = dict(zip(names, map(float, np.asarray(state.global_fitness)), strict=True))
-            for n in names:
-                history["best"][n].append(best[n])
-            w, c1, c2 = (float(f(k)) for f in (w_of, c1_of, c2_of))
-            history["w"].append(w)
-            history["c1"].append(c1)
-            history["c2"].append(c2)
-            # Wall time between iterations' completions: what an iteration costs the run.
-            now = time.perf_counter()
-            seconds, tick = now - tick, now
-            history["iteration_s"].append(seconds)
-            history["elapsed_s"].append(earlier + now - started)
-            checkpoints.save(k, snapshot(), history)
-            if progress is not None:  # (k, K, best per swarm, seconds this iteration)
-                progress(k + 1, total, best, seconds)
-            if not ahead:
-                pending = launch(k + 1, state, key)
-    finally:
-        checkpoints.close()
+    # On MJX iteration k+1 is queued on the device before iteration k's results are read back
+    # and checkpointed: JAX dispatches asynchronously, so this host work overlaps the device's
+    # next rollout instead of stalling it. The C engine's iteration runs where it is called, so
+    # there it comes after the checkpoint (a kill loses no finished iteration).
+    ahead = backend == "mjx"
+    tick = time.perf_counter()
+    pending = launch(start, loop.state, loop.key)
+    for k in range(start, total):
+        if pending is None:
+            return False
+        positions_before, (loop.state, loop.key, itae) = pending
+        if ahead:
+            pending = launch(k + 1, loop.state, loop.key)
+        together = np.asarray(itae[-1], np.float64)  # waits for iteration k
+        # Wall time between iterations' completions: what an iteration costs the run.
+        now = time.perf_counter()
+        seconds, tick = now - tick, now
+        best = loop.record(k, config, positions_before, together, seconds, now - origin)
+        checkpoints.save(k, loop.snapshot(), loop.history)
+        if progress is not None:  # (k, K, best per swarm, seconds this iteration)
+            progress(k + 1, total, best, seconds)
+        if not ahead:
+            pending = launch(k + 1, loop.state, loop.key)
+    return True
 
-    # The result is the better (in total ITAE) of the swarms' final bests, whose last update
-    # no rollout has seen together, and the best set that was rolled out together; both, and
-    # Z-N, are re-scored here so that result.json holds the chosen set's own figures.
-    final = best_gains(state, mode)
-    candidates = [final, np.asarray(combined["gains"], float), zn_gains]
-    itae = score(state, candidates)
+
+def _finish(out, loop, score, config, task, choice, zn_gains, zn_result, wall_s) -> dict:
+    """The result: the better (in total ITAE) of the swarms' final bests, whose last update no
+    rollout has seen together, and the best set that was rolled out together; both, and Z-N,
+    are re-scored here so that result.json holds the chosen set's own figures."""
+    final = best_gains(loop.state, config.run.mode)
+    candidates = [final, np.asarray(loop.combined["gains"], float), zn_gains]
+    itae = score(loop.state, candidates)
     chosen = int(np.argmin(itae[:2].sum(axis=1)))
     result = make_result(
-        config,
-        backend,
-        candidates[chosen],
-        itae[chosen],
-        itae[2],
-        zn_result,
-        earlier + time.perf_counter() - started,
+        config, choice.backend, candidates[chosen], itae[chosen], itae[2], zn_result, wall_s
     )
     result["final_set"] = ("swarm bests", "best rolled out together")[chosen]
     result["backend_why"] = choice.reason
-    run_dir.write(out, result, history)
+    result["controller"] = controller(task)
+    run_dir.write(out, result, loop.history)
     return result
 
 
-def _itae_dict(itae) -> dict:
-    values = dict(zip(JOINT_KINDS, map(float, itae), strict=True))
-    values["total"] = float(np.sum(itae))
-    return values
-
-
-def gains_dict(gains: np.ndarray) -> dict:
-    return {
-        kind: {"kp": float(g[0]), "ki": float(g[1]), "kd": float(g[2])}
-        for kind, g in zip(JOINT_KINDS, gains, strict=True)
-    }
-
-
 def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dict:
-    zn_with_itae = {
-        k: dict(v, itae=float(zn_itae[i]))
-        for i, (k, v) in enumerate((k, zn_result[k]) for k in JOINT_KINDS)
-    }
-    return {
+    """result.json's content. Shared sides: gains and ITAE by joint kind (the contract's keys);
+    separate sides: by joint, with `"sides": "separate"`. Z-N is by kind either way, its ITAE
+    there summed over the legs."""
+    zn_itae = np.asarray(zn_itae, float)
+    zn_by_kind = metrics.per_kind(zn_itae) if len(zn_itae) == 6 else zn_itae
+    result = {
         "method": config.swarm.method,
         "mode": config.run.mode,
         "backend": backend,
         "device": device_name(backend),
-        "gains": gains_dict(tuned),
-        "itae": _itae_dict(itae),
-        "zn": zn_with_itae,
-        "zn_itae": _itae_dict(zn_itae),
+        "gains": gainset.from_array(tuned).to_dict(),
+        "itae": gainset.named(itae, total=True),
+        "zn": {
+            kind: dict(zn_result[kind], itae=float(zn_by_kind[i]))
+            for i, kind in enumerate(JOINT_KINDS)
+        },
+        "zn_itae": gainset.named(zn_itae, total=True),
         "iterations": config.swarm.iterations,
         "particles": config.swarm.particles,
         "seed": config.run.seed,
         "wall_s": wall_s,
     }
+    if config.run.sides == "separate":
+        result["sides"] = "separate"
+    return result

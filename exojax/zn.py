@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES, model, pid
+from exojax import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES, gainset, model, pid
 
 Simulate = Callable[[np.ndarray], np.ndarray]
 
@@ -300,4 +300,4 @@ def run_zn(mj_model: mujoco.MjModel, config: ZNConfig | None = None) -> dict:
 
 def zn_array(result: dict) -> np.ndarray:
     """run_zn's result as gains (3, 3): hip, knee, ankle x Kp, Ki, Kd."""
-    return np.array([[result[kind][g] for g in GAIN_NAMES] for kind in JOINT_KINDS])
+    return gainset.from_table(result, where="zn").values
