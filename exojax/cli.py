@@ -1,6 +1,7 @@
 """Command line: `python -m exojax {tune,evaluate}`.
 
-Bad input ends with one line on stderr and exit status 2, before any run directory is touched.
+Bad input ends with one line on stderr and exit status 2, before any run directory is touched;
+an evaluation whose rollout diverged says so and exits 1. Both commands call `exojax.api`.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from exojax import config as cfg
 from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
 
 EXIT_USAGE = 2
+EXIT_DIVERGED = 1
 
 
 def parser() -> argparse.ArgumentParser:
@@ -32,13 +34,18 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--force", action="store_true", help="discard the run in --out, start over")
 
     e = sub.add_parser("evaluate", help="re-simulate a gain set, write metrics and traces")
-    e.add_argument("--gains", type=pathlib.Path, required=True, help='JSON {"gains": {...}}')
+    e.add_argument(
+        "--gains",
+        type=pathlib.Path,
+        required=True,
+        help='result.json, JSON {"gains": {...}} (per joint kind or per joint), or gains.yaml',
+    )
     e.add_argument("--out", type=pathlib.Path, required=True)
     e.add_argument(
         "--config",
         type=pathlib.Path,
-        help="experiment TOML; default: the config.json beside a run's result.json, else the "
-        "default configuration",
+        help="experiment TOML or a run's config.json; default: the config.json beside the gains "
+        "file (required where there is none)",
     )
     e.add_argument("--backend", choices=("mujoco", "mjx"), default="mujoco")
     return p
@@ -84,54 +91,67 @@ class _TerminalProgress:
         sys.stderr.flush()
 
 
+def _itae_text(itae: dict) -> str:
+    """`hip 1.2 knee 3.4 ...` over the groups of an ITAE dict (kinds or joints), total aside."""
+    return " ".join(f"{name} {value:.4g}" for name, value in itae.items() if name != "total")
+
+
 def tune(args) -> int:
-    from exojax import tune as driver  # noqa: PLC0415
+    from exojax import api  # noqa: PLC0415
 
     config = _tune_config(args)
     progress = _TerminalProgress() if sys.stderr.isatty() else None
-    result = driver.run(config, args.out, resume=args.resume, force=args.force, progress=progress)
-    itae = result["itae"]
-    zn_itae = result["zn_itae"]
+    result = api.tune(config, args.out, resume=args.resume, force=args.force, progress=progress)
+    data = result.data
     print(
-        f"{result['method']} on {result['backend']}: ITAE hip {itae['hip']:.4g} "
-        f"knee {itae['knee']:.4g} ankle {itae['ankle']:.4g} (Z-N {zn_itae['hip']:.4g} "
-        f"{zn_itae['knee']:.4g} {zn_itae['ankle']:.4g}) in {result['wall_s']:.1f} s -> "
+        f"{data['method']} on {data['backend']}: ITAE {_itae_text(data['itae'])} "
+        f"(Z-N {_itae_text(data['zn_itae'])}) in {data['wall_s']:.1f} s -> "
         f"{args.out}/result.json"
     )
-    print(f"engine: {result['backend']} ({result['backend_why']})")
+    print(f"engine: {data['backend']} ({data['backend_why']})")
     return 0
 
 
-def evaluate(args) -> int:
-    from exojax import evaluate as ev  # noqa: PLC0415
-
-    gains = ev.load_gains(args.gains)
-    # A run's result.json is re-simulated on that run's model and horizon unless told otherwise.
-    beside = args.gains.parent / "config.json"
+def _evaluate_config(args) -> cfg.Config:
+    """--config, else the config.json beside the gains file (a run's own model and horizon)."""
     if args.config is not None:
-        config = cfg.load(args.config)
-    elif beside.exists():
-        config = cfg.load(beside)
-    else:
-        config = cfg.default_config()
-    report, traces = ev.simulate(config, gains, args.backend)
-    ev.write(args.out, report, traces, gains)
-    itae = report["itae"]
-    print(
-        f"ITAE hip {itae['hip']:.4g} knee {itae['knee']:.4g} ankle {itae['ankle']:.4g} "
-        f"total {itae['total']:.4g} -> {args.out}/metrics.json"
-    )
+        return cfg.load(args.config)
+    beside = args.gains.parent / "config.json"
+    if not beside.exists():
+        raise UsageError(
+            f"exojax evaluate: no config.json beside {args.gains}: pass --config with the "
+            "experiment the gains were tuned for"
+        )
+    return cfg.load(beside)
+
+
+def evaluate(args) -> int:
+    from exojax import api, gainset  # noqa: PLC0415
+    from exojax import evaluate as evaluation  # noqa: PLC0415
+
+    gain_set = gainset.load(args.gains)
+    config = _evaluate_config(args)
+    metrics = api.evaluate(gain_set, config, args.backend)
+    evaluation.write(args.out, metrics.data, metrics.traces, gain_set)
+    itae = metrics.itae
+    if metrics.diverged:
+        print(
+            f"diverged: the rollout left the reference or failed (ITAE {_itae_text(itae)}) -> "
+            f"{args.out}/metrics.json"
+        )
+        return EXIT_DIVERGED
+    print(f"ITAE {_itae_text(itae)} total {itae['total']:.4g} -> {args.out}/metrics.json")
     return 0
 
 
 def user_errors() -> tuple[type[Exception], ...]:
     """The exceptions that mean bad input: reported in one line with exit status 2, no traceback."""
-    from exojax import evaluate, model, run_dir, zn  # noqa: PLC0415
+    from exojax import gainset, model, run_dir, zn  # noqa: PLC0415
 
     return (
         UsageError,
         cfg.ConfigError,
-        evaluate.GainsError,
+        gainset.GainsError,
         model.ModelError,
         run_dir.RunError,
         zn.ZNError,

@@ -1,85 +1,61 @@
-"""Re-simulate one gain set and report its metrics and traces (`python -m exojax evaluate`)."""
+"""Re-simulate one gain set and report its metrics and traces (`python -m exojax evaluate`).
+
+A shared gain set (3 joint kinds) is reported per kind, left and right pooled as the objective
+pools them; a separate one (6 joints) per joint. Gains are read and checked by `exojax.gainset`.
+"""
 
 from __future__ import annotations
 
 import json
-import math
 import pathlib
+import sys
+import types
 
 import numpy as np
 
-from exojax import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES, metrics, rollout_mujoco
+from exojax import JOINT_NAMES, gainset, metrics, rollout_mujoco
 from exojax.config import Config, build_task
 
 
-class GainsError(ValueError):
-    """A gains file that cannot be used; one line for the user."""
+def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict]:
+    """(metrics, traces) of one gain set over the configured horizon.
 
+    Args:
+        config: the run's configuration (model, gait, horizon, controller).
+        gains: a `GainSet`, or an array (3, 3) or (6, 3).
+        backend: "mujoco" (the C engine) or "mjx".
 
-def parse_gains(raw) -> np.ndarray:
-    """`{"gains": {"hip": {"kp","ki","kd"}, ...}}` -> (3, 3), checked."""
-    if not isinstance(raw, dict) or not isinstance(raw.get("gains"), dict):
-        raise GainsError('gains file must hold {"gains": {"hip": {"kp", "ki", "kd"}, ...}}')
-    table = raw["gains"]
-    out = np.zeros((3, 3))
-    for i, kind in enumerate(JOINT_KINDS):
-        entry = table.get(kind)
-        if not isinstance(entry, dict):
-            raise GainsError(f"gains file has no gains for the {kind}")
-        for j, name in enumerate(GAIN_NAMES):
-            value = entry.get(name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise GainsError(f"gains.{kind}.{name} must be a number, got {value!r}")
-            if not math.isfinite(value) or value < 0:
-                raise GainsError(
-                    f"gains.{kind}.{name} must be finite and not negative, got {value!r}"
-                )
-            out[i, j] = value
-    return out
-
-
-def load_gains(path: str | pathlib.Path) -> np.ndarray:
-    path = pathlib.Path(path)
-    try:
-        raw = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise GainsError(f"gains file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise GainsError(f"cannot read gains file {path}: {err}") from None
-    except json.JSONDecodeError as err:
-        raise GainsError(f"malformed JSON in {path}: {err}") from None
-    return parse_gains(raw)
-
-
-def simulate(config: Config, gains: np.ndarray, backend: str = "mujoco") -> tuple[dict, dict]:
-    """(metrics, traces) of one gain set (3, 3) over the configured horizon."""
+    Returns:
+        metrics.json's content (per joint kind, or per joint for a separate set, ITAE with its
+        "total", "diverged": true where the rollout diverged) and the traces.
+    """
+    gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
     task = build_task(config)
     if backend == "mjx":
         from exojax import rollout_mjx  # noqa: PLC0415
 
-        tr = rollout_mjx.traces(task, gains)
+        tr = rollout_mjx.traces(task, gain_set.values)
     else:
-        tr = rollout_mujoco.traces(task, gains)
+        tr = rollout_mujoco.traces(task, gain_set.values)
     point = rollout_mujoco.ankle_point_error(task, tr["q"])
-    report = metrics.trace_metrics(tr["t"], tr["qref"], tr["q"], tr["tau"], point)
-    report["itae"]["total"] = float(sum(report["itae"][k] for k in JOINT_KINDS))
+    separate = gain_set.sides == "separate"
+    report = metrics.trace_metrics(tr["t"], tr["qref"], tr["q"], tr["tau"], point, separate)
+    report["itae"]["total"] = float(sum(report["itae"][k] for k in gain_set.names))
     if not np.all(np.isfinite(tr["itae"])):
         report["diverged"] = True
+    if separate:
+        report["sides"] = "separate"
     report["backend"] = backend
     report["steps"] = int(task.steps)
     report["dt"] = task.dt
     return report, tr
 
 
-def write(out: pathlib.Path, report: dict, tr: dict, gains: np.ndarray) -> None:
+def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
+    """metrics.json (the report and the gains) and traces.npz into `out`."""
+    gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
     out.mkdir(parents=True, exist_ok=True)
-    report = dict(
-        report,
-        gains={
-            k: dict(zip(GAIN_NAMES, map(float, g), strict=True))
-            for k, g in zip(JOINT_KINDS, gains, strict=True)
-        },
-    )
+    report = dict(report, gains=gain_set.to_dict())
     (out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n")
     np.savez(
         out / "traces.npz",
@@ -92,3 +68,17 @@ def write(out: pathlib.Path, report: dict, tr: dict, gains: np.ndarray) -> None:
         qpos0=tr["qpos0"],
         qvel0=tr["qvel0"],
     )
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable: `exojax.evaluate(...)` is `exojax.api.evaluate`. Once imported,
+    this module is the package's attribute `exojax.evaluate` (Python sets it), so both the
+    notebook's call and `from exojax import evaluate` work."""
+
+    def __call__(self, gains, config, backend="mujoco"):
+        from exojax import api  # noqa: PLC0415
+
+        return api.evaluate(gains, config, backend)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from exojax import JOINT_KINDS
+from exojax import JOINT_KINDS, JOINT_NAMES
 
 # A joint this far from its reference (rad, about 57 deg) is no longer tracking: the rollout has
 # diverged and scores +inf.
@@ -59,33 +59,38 @@ def r_squared(target: np.ndarray, actual: np.ndarray) -> np.ndarray:
     return np.where(total > 0, explained, np.where(residual == 0, 1.0, 0.0))
 
 
-def trace_metrics(t, qref, q, tau, point_error=None) -> dict:
+def trace_metrics(t, qref, q, tau, point_error=None, per_joint: bool = False) -> dict:
     """Per joint kind: max, mean and RMS |e| (deg), R^2, ITAE, IAE, peak and RMS torque (N m).
 
     Args:
         t: (T,) s. qref, q: (T, 6) rad. tau: (T, 6) N m.
         point_error: optional (T, 2) distance (m) between the left and right ankle points and
             where they would be on the reference.
+        per_joint: each of the six joints apart (the sides tuned apart), not pooled per kind.
 
     Returns:
         {metric: {"hip": .., "knee": .., "ankle": ..}} with left and right pooled per kind (ITAE
-        and IAE summed, as the objective is).
+        and IAE summed, as the objective is); per joint, {metric: {"hip_l": .., ...}}.
     """
     error = qref - q
     abs_deg = np.degrees(np.abs(error))
-    pooled = lambda a: np.concatenate([a[:, 0:3], a[:, 3:6]], axis=0)  # noqa: E731
+    if per_joint:
+        names, pooled, summed = JOINT_NAMES, (lambda a: a), (lambda a: a)
+    else:
+        names, summed = JOINT_KINDS, per_kind
+        pooled = lambda a: np.concatenate([a[:, 0:3], a[:, 3:6]], axis=0)  # noqa: E731
     err_pool = pooled(abs_deg)
     per = {
         "max_error_deg": err_pool.max(axis=0),
         "mean_error_deg": err_pool.mean(axis=0),
         "rmse_deg": np.sqrt((err_pool**2).mean(axis=0)),
         "r2": r_squared(pooled(qref), pooled(q)),
-        "itae": per_kind(itae(t, error)),
-        "iae": per_kind(iae(t, error)),
+        "itae": summed(itae(t, error)),
+        "iae": summed(iae(t, error)),
         "peak_torque_nm": pooled(np.abs(tau)).max(axis=0),
         "rms_torque_nm": np.sqrt((pooled(tau) ** 2).mean(axis=0)),
     }
-    out = {name: dict(zip(JOINT_KINDS, map(float, v), strict=True)) for name, v in per.items()}
+    out = {name: dict(zip(names, map(float, v), strict=True)) for name, v in per.items()}
     if point_error is not None:
         out["ankle_point_error_m"] = {
             "max": float(np.max(point_error)),

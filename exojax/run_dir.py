@@ -1,5 +1,6 @@
 """A run directory: the refusals before anything is written, what a run records there, and
-its outputs (result.json, history.json, gains.yaml for ros2_control, convergence.png).
+its outputs (result.json, history.json, gains.yaml for ros2_control's pid_controller,
+convergence.png).
 
 Every refusal is a `RunError`, one line for the user, raised before a file is touched.
 """
@@ -11,7 +12,7 @@ import math
 import pathlib
 import shutil
 
-from exojax import JOINT_KINDS
+from exojax import JOINT_NAMES, gainset
 from exojax import config as cfg
 from exojax.engine_choice import Choice
 
@@ -69,6 +70,18 @@ def without_backend(config_dict: dict) -> dict:
     return {**config_dict, "run": {k: v for k, v in run.items() if k != "backend"}}
 
 
+def matches(stored: dict, config: cfg.Config) -> bool:
+    """Whether a run's stored config.json is `config`, the engine aside. The stored one is read
+    through `config.from_dict` first, so a key added since it was written (`run.sides`) takes its
+    default, as it did for that run."""
+    try:
+        stored = cfg.to_dict(cfg.from_dict(stored))
+    except (cfg.ConfigError, TypeError):
+        return False
+    current = json.loads(json.dumps(cfg.to_dict(config)))
+    return without_backend(json.loads(json.dumps(stored))) == without_backend(current)
+
+
 def prepare(
     out: pathlib.Path,
     config: cfg.Config,
@@ -77,8 +90,7 @@ def prepare(
     force: bool,
 ) -> None:
     if resume:
-        stored = without_backend(_stored(out, "config.json"))
-        if stored != without_backend(json.loads(json.dumps(cfg.to_dict(config)))):
+        if not matches(_stored(out, "config.json"), config):
             raise RunError(
                 f"{out} was started with another configuration; resume it with the "
                 "same config and options, or --force to start over"
@@ -117,26 +129,88 @@ def json_safe(value):
     return value
 
 
-def ros2_gains(result: dict) -> dict:
-    """ros2_control's `gains: {joint: {p, i, d}}` block for the six joints."""
-    gains = {}
-    for side in ("l", "r"):
-        for kind in JOINT_KINDS:
-            g = result["gains"][kind]
-            gains[f"{kind}_{side}"] = {"p": g["kp"], "i": g["ki"], "d": g["kd"]}
-    return {"joint_trajectory_controller": {"ros__parameters": {"gains": gains}}}
+# ros2_controllers' pid_controller and control_toolbox's PID parameters, as named in
+# https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html and
+# https://control.ros.org/rolling/doc/api/structcontrol__toolbox_1_1AntiWindupStrategy.html
+GAINS_YAML_HEADER = """\
+# PID gains tuned by exojax ({method}, {iterations} iterations x {particles} particles, seed {seed},
+# sides {sides}) and the controller they were tuned in.
+#
+# pid_controller (ros2_controllers; control_toolbox's PID), parameter names from
+#   https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html
+#   gains.<joint>.p, i, d: Kp (N m/rad), Ki (N m/(rad s)), Kd (N m s/rad) on e = q_ref - q (rad);
+#   u_clamp_max/min: the torque limit (N m); antiwindup_strategy: conditional_integration;
+#   i_clamp_max/min: unbounded (exojax's law has no integral clamp).
+#   The derivative is of the position error (reference_and_state_interfaces: [position]).
+# controller_manager.update_rate: 1 / control period (Hz).
+# joint_trajectory_controller.gains: the same p, i, d in the form earlier exojax versions wrote.
+# exojax (keys pid_controller has no name for):
+#   sides: "shared" (left and right of a joint kind tuned as one) or "separate";
+#   control_period_s: the period the loop was tuned at (the physics step), s;
+#   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
+#   antiwindup: conditional_integration = the integral holds while the output is saturated and
+#     the error drives it further into saturation;
+#   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m.
+"""
+
+
+def ros2_parameters(result: dict) -> dict:
+    """gains.yaml's content: pid_controller's parameters for the six joints, the controller
+    manager's rate, the former joint_trajectory_controller gains, and exojax's own keys."""
+    gain_set = gainset.from_table(result["gains"])
+    control = result["controller"]
+    limits = control["torque_limit_nm"]
+    pid = {
+        joint: {
+            **gains,
+            "u_clamp_max": limits[joint],
+            "u_clamp_min": -limits[joint],
+            "antiwindup_strategy": "conditional_integration",
+            "i_clamp_max": math.inf,
+            "i_clamp_min": -math.inf,
+        }
+        for joint, gains in gainset.to_ros2(gain_set).items()
+    }
+    return {
+        "controller_manager": {
+            "ros__parameters": {"update_rate": round(1.0 / control["control_period_s"])}
+        },
+        "pid_controller": {
+            "ros__parameters": {
+                "dof_names": list(JOINT_NAMES),
+                "command_interface": "effort",
+                "reference_and_state_interfaces": ["position"],
+                "gains": pid,
+            }
+        },
+        "joint_trajectory_controller": {"ros__parameters": {"gains": gainset.to_ros2(gain_set)}},
+        "exojax": {
+            "sides": gain_set.sides,
+            "control_period_s": control["control_period_s"],
+            "derivative_filter_tau_s": control["derivative_tau_s"],
+            "antiwindup": control["antiwindup"],
+            "torque_limit_nm": dict(limits),
+        },
+    }
+
+
+def gains_yaml(result: dict) -> str:
+    """gains.yaml's text: the header that documents it, then `ros2_parameters`."""
+    import yaml  # noqa: PLC0415
+
+    header = GAINS_YAML_HEADER.format(
+        sides=result.get("sides", "shared"), **{k: result[k] for k in _HEADER_KEYS}
+    )
+    return header + yaml.safe_dump(ros2_parameters(result), sort_keys=False)
+
+
+_HEADER_KEYS = ("method", "iterations", "particles", "seed")
 
 
 def write(out: pathlib.Path, result: dict, history: dict) -> None:
-    import yaml  # noqa: PLC0415
-
     (out / "history.json").write_text(json.dumps(json_safe(history), indent=2) + "\n")
     (out / "result.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
-    header = (
-        f"# PID gains tuned by exojax ({result['method']}, {result['iterations']} "
-        f"iterations x {result['particles']} particles, seed {result['seed']}).\n"
-    )
-    (out / "gains.yaml").write_text(header + yaml.safe_dump(ros2_gains(result), sort_keys=False))
+    (out / "gains.yaml").write_text(gains_yaml(result))
     from exojax import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 
     plots.convergence(history, out / "convergence.png")

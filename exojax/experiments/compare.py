@@ -41,11 +41,11 @@ import numpy as np
 
 from exojax.args import OneLineParser, UsageError, positive_int
 from exojax.experiments.report import (
-    KINDS,
     LABELS,
     METHODS,
     largest_relative_gap,
     median_seed,
+    names_of,
     report_markdown,
     stats,
     summarize,
@@ -79,13 +79,10 @@ def _tune(config, run_dir: pathlib.Path, zn_result: dict, name: str) -> dict:
 
     if (run_dir / "result.json").exists():
         stored = json.loads((run_dir / "config.json").read_text())
-        from exojax import config as cfg  # noqa: PLC0415
         from exojax import run_dir as rd  # noqa: PLC0415
 
         # The engine aside: an `auto` comparison pins the engine it chose into each run.
-        if rd.without_backend(stored) != rd.without_backend(
-            json.loads(json.dumps(cfg.to_dict(config)))
-        ):
+        if not rd.matches(stored, config):
             raise CompareError(f"{run_dir} was run with another configuration: use --force")
         _say(f"{name}: finished earlier, read back")
         return json.loads((run_dir / "result.json").read_text())
@@ -94,17 +91,15 @@ def _tune(config, run_dir: pathlib.Path, zn_result: dict, name: str) -> dict:
     return tune.run(config, run_dir, resume=resume, progress=_progress(name), zn_result=zn_result)
 
 
-def _verify(config, gains: np.ndarray, eval_dir: pathlib.Path) -> dict:
-    """The C engine's metrics for gains (3, 3), written as `python -m exojax evaluate` does."""
-    from exojax import evaluate  # noqa: PLC0415
+def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
+    """The C engine's metrics for a gain set (its table form), written as `python -m exojax
+    evaluate` does."""
+    from exojax import api, gainset  # noqa: PLC0415
+    from exojax import evaluate as evaluation  # noqa: PLC0415
 
-    report, traces = evaluate.simulate(config, gains, "mujoco")
-    evaluate.write(eval_dir, report, traces, gains)
-    return report
-
-
-def _gains_array(gains: dict) -> np.ndarray:
-    return np.array([[gains[k][g] for g in ("kp", "ki", "kd")] for k in KINDS], dtype=float)
+    metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
+    evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
+    return metrics.data
 
 
 def _load_traces(path: pathlib.Path) -> dict:
@@ -136,7 +131,7 @@ def compare(
 ) -> dict:
     """Run the comparison into `out` (prepared by the caller); returns results.json's content."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import plots, tune, zn  # noqa: PLC0415
+    from exojax import gainset, plots, tune, zn  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -200,8 +195,10 @@ def compare(
     tick = time.perf_counter()
     gains_dir = out / "gains"
     gains_dir.mkdir(exist_ok=True)
-    zn_gains = zn.zn_array(zn_result)
-    results_of["zn"].append({"seed": None, "gains": tune.gains_dict(zn_gains)})
+    # Z-N is per joint kind; with the sides tuned apart its gains are those of both sides.
+    zn_gains = gainset.GainSet(zn.zn_array(zn_result))
+    zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides))
+    results_of["zn"].append({"seed": None, "gains": zn_gains.to_dict()})
     gains_files = {m: [] for m in METHODS}
     for method in METHODS:
         for run in results_of[method]:
@@ -211,7 +208,7 @@ def compare(
                 json.dumps({"method": method, "seed": run["seed"], "gains": run["gains"]}, indent=2)
                 + "\n"
             )
-            run["metrics"] = _verify(config, _gains_array(run["gains"]), out / "eval" / name)
+            run["metrics"] = _verify(config, run["gains"], out / "eval" / name)
             # Paths relative to the comparison directory, so it can move.
             run["gains_file"] = f"gains/{name}.json"
             run["eval_dir"] = f"eval/{name}"
@@ -270,6 +267,7 @@ def compare(
         "device": tune.device_name(backend),
         "verify_backend": "mujoco",
         "mode": config.run.mode,
+        "sides": config.run.sides,
         "iterations": config.swarm.iterations,
         "particles": config.swarm.particles,
         "seeds": seeds,
@@ -362,11 +360,12 @@ def main(argv: list[str] | None = None) -> int:
         print("exojax compare: interrupted (continue with --resume)", file=sys.stderr)
         return 130
     impr = results["summary"]["improvement_mean_error_pct"]
+    names = names_of(results["summary"])
     _say(
         "APSO mean error below PSO by "
-        + ", ".join(f"{k} {impr['apso_vs_pso'][k]:.1f} %" for k in KINDS)
+        + ", ".join(f"{k} {impr['apso_vs_pso'][k]:.1f} %" for k in names)
         + "; below Z-N by "
-        + ", ".join(f"{k} {impr['apso_vs_zn'][k]:.1f} %" for k in KINDS)
+        + ", ".join(f"{k} {impr['apso_vs_zn'][k]:.1f} %" for k in names)
     )
     _say(f"wrote {args.out}/report.md and results.json")
     return 0

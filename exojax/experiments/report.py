@@ -9,9 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from exojax import JOINT_KINDS  # the package alone: no MuJoCo before MUJOCO_GL is set
+
 METHODS = ("zn", "pso", "apso")
 LABELS = {"zn": "Z-N", "pso": "PSO", "apso": "APSO"}
-KINDS = ("hip", "knee", "ankle")  # exojax.JOINT_KINDS, without importing MuJoCo before GL is set
+# The tables' rows: joint kinds (sides shared), or joints (sides tuned apart), as the metrics hold.
+KINDS = JOINT_KINDS
 # Table 5's rows: (metrics key, label, format).
 TABLE5 = (
     ("max_error_deg", "max error (°)", "{:.3f}"),
@@ -66,7 +69,7 @@ def median_seed(runs: list[dict]) -> int:
 def largest_relative_gap(pairs: list[tuple[dict, dict]]) -> float:
     """The largest |a - b| / |b| over the joints of (tuning ITAE, re-simulated ITAE) pairs."""
     return max(
-        (abs(a[k] - b[k]) / max(abs(b[k]), 1e-300) for a, b in pairs for k in KINDS),
+        (abs(a[k] - b[k]) / max(abs(b[k]), 1e-300) for a, b in pairs for k in b if k != "total"),
         default=0.0,
     )
 
@@ -75,8 +78,14 @@ def summarize(methods: dict) -> dict:
     """Aggregates per method, and APSO's improvement in mean error over PSO and Z-N per joint.
 
     Args:
-        methods: {"zn" | "pso" | "apso": [{"seed", "gains", "metrics"}, ...]}.
+        methods: {"zn" | "pso" | "apso": [{"seed", "gains", "metrics"}, ...]}; the metrics per
+            joint kind (sides shared) or per joint (separate), the same for every run.
+
+    Returns:
+        {"names": the rows (kinds or joints), "aggregate", "improvement_mean_error_pct",
+        "mean_error_deg"}.
     """
+    names = tuple(methods["zn"][0]["metrics"]["mean_error_deg"])
     agg = {
         m: {
             "gains": aggregate([r["gains"] for r in runs]),
@@ -85,11 +94,11 @@ def summarize(methods: dict) -> dict:
         for m, runs in methods.items()
     }
     mean_error = {
-        m: {k: agg[m]["metrics"]["mean_error_deg"][k]["mean"] for k in KINDS} for m in methods
+        m: {k: agg[m]["metrics"]["mean_error_deg"][k]["mean"] for k in names} for m in methods
     }
     impr = {
         f"apso_vs_{base}": {
-            k: improvement(mean_error["apso"][k], mean_error[base][k]) for k in KINDS
+            k: improvement(mean_error["apso"][k], mean_error[base][k]) for k in names
         }
         for base in ("pso", "zn")
     }
@@ -104,23 +113,33 @@ def summarize(methods: dict) -> dict:
             for r in methods["apso"]
             if r["seed"] in by_seed
         ]
-        for k in KINDS
+        for k in names
     }
     impr["apso_vs_pso_paired"] = {k: stats(v) for k, v in paired.items() if v}
     impr["apso_below_pso_seeds"] = {k: int(sum(p > 0 for p in v)) for k, v in paired.items()}
-    zn_mean = {k: methods["zn"][0]["metrics"]["mean_error_deg"][k] for k in KINDS}
+    zn_mean = {k: methods["zn"][0]["metrics"]["mean_error_deg"][k] for k in names}
     impr["apso_below_zn_seeds"] = {
         k: int(sum(r["metrics"]["mean_error_deg"][k] < zn_mean[k] for r in methods["apso"]))
-        for k in KINDS
+        for k in names
     }
-    return {"aggregate": agg, "improvement_mean_error_pct": impr, "mean_error_deg": mean_error}
+    return {
+        "names": list(names),
+        "aggregate": agg,
+        "improvement_mean_error_pct": impr,
+        "mean_error_deg": mean_error,
+    }
+
+
+def names_of(summary: dict) -> tuple[str, ...]:
+    """The summary's rows: joint kinds, or the six joints where the sides were tuned apart."""
+    return tuple(summary.get("names", KINDS))
 
 
 def verdict(summary: dict) -> list[str]:
     """One sentence per joint: is APSO's mean error at or below PSO's and Z-N's?"""
     mean_error = summary["mean_error_deg"]
     lines = []
-    for k in KINDS:
+    for k in names_of(summary):
         a, p, z = (mean_error[m][k] for m in ("apso", "pso", "zn"))
         worse = [f"{LABELS[m]} ({v:.4f}°)" for m, v in (("pso", p), ("zn", z)) if a > v]
         if worse:
@@ -147,8 +166,9 @@ def _facts(results: dict) -> list[str]:
         f"`{results['command']}`",
         "",
         f"- {results['iterations']} iterations × {results['particles']} particles, mode "
-        f"{results['mode']}, seeds {', '.join(map(str, seeds))} (PSO and APSO; Z-N is one gain "
-        "set, sd 0); one Z-N stage seeds every run.",
+        f"{results['mode']}, sides {results.get('sides', 'shared')}, seeds "
+        f"{', '.join(map(str, seeds))} (PSO and APSO; Z-N is one gain set, sd 0, per joint kind "
+        "on both sides); one Z-N stage seeds every run.",
         f"- Tuned on backend `{results['backend']}` ({results['device']}); every gain set "
         f"re-simulated on the C engine over {results['steps']} steps of {results['dt']} s "
         f"({results['steps'] * results['dt']:.2f} s) by `exojax.evaluate.simulate`, the function "
@@ -171,18 +191,18 @@ def _table_head(title: str, second: str, cols: str) -> list[str]:
     ]
 
 
-def _table3(agg: dict, cols: str) -> list[str]:
+def _table3(agg: dict, cols: str, names) -> list[str]:
     out = _table_head("Table 3: PID gains", "gain", cols)
-    for k in KINDS:
+    for k in names:
         for g, name in GAIN_ROWS:
             row = " | ".join(_pm(agg[m]["gains"][k][g], "{:.4g}") for m in METHODS)
             out.append(f"| {k} | {name} | {row} |")
     return out
 
 
-def _table5(agg: dict, cols: str) -> list[str]:
+def _table5(agg: dict, cols: str, names) -> list[str]:
     out = _table_head("Table 5: tracking on the C engine", "metric", cols)
-    for k in KINDS:
+    for k in names:
         for key, name, fmt in TABLE5:
             row = " | ".join(_pm(agg[m]["metrics"][key][k], fmt) for m in METHODS)
             out.append(f"| {k} | {name} | {row} |")
@@ -212,7 +232,7 @@ def _improvement(results: dict) -> list[str]:
         "| joint | over PSO | over Z-N | paired over PSO | seeds APSO < PSO | seeds APSO < Z-N |",
         "|---|---|---|---|---|---|",
     ]
-    for k in KINDS:
+    for k in names_of(results["summary"]):
         paired = impr["apso_vs_pso_paired"].get(k)
         paired_text = _pm(paired, "{:.1f}") + " %" if paired else "–"
         out.append(
@@ -250,7 +270,7 @@ def _swarm_best(results: dict, agg: dict) -> list[str]:
         "| joint | PSO swarm best | PSO final set | APSO swarm best | APSO final set |",
         "|---|---|---|---|---|",
     ]
-    for k in KINDS:
+    for k in names_of(results["summary"]):
         cells = []
         for m in ("pso", "apso"):
             runs = results["methods"][m]
@@ -311,10 +331,11 @@ def report_markdown(results: dict) -> str:
     """
     agg = results["summary"]["aggregate"]
     cols = " | ".join(LABELS[m] for m in METHODS)
+    names = names_of(results["summary"])
     sections = (
         _facts(results),
-        _table3(agg, cols),
-        _table5(agg, cols),
+        _table3(agg, cols, names),
+        _table5(agg, cols, names),
         _improvement(results),
         _swarm_best(results, agg),
         _figures(results),

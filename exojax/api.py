@@ -1,0 +1,143 @@
+"""The Python API for notebooks: tune a configuration, evaluate a gain set.
+
+    import exojax
+    result = exojax.tune("experiments/quick.toml")  # in a temporary directory, kept: the Result
+    print(result.gains.to_dict(), result.itae["total"])
+    metrics = exojax.evaluate(result, "experiments/quick.toml")
+    print(metrics.itae, metrics.diverged)
+
+`exojax.tune` and `exojax.evaluate` are these functions (the modules of those names are callable
+and forward here, see `exojax.__init__`); `python -m exojax tune` and `evaluate` call them too.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import pathlib
+import tempfile
+from collections.abc import Callable
+
+from exojax import config as cfg
+from exojax import gainset
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    """A finished tune: result.json's content, and where the run directory is (None if kept)."""
+
+    data: dict
+    out: pathlib.Path | None = None
+
+    @property
+    def gains(self) -> gainset.GainSet:
+        """The tuned gain set (3 joint kinds, or 6 joints when the sides were tuned apart)."""
+        return gainset.from_table(self.data["gains"])
+
+    @property
+    def zn_gains(self) -> gainset.GainSet:
+        """The Z-N gains the swarms started from (per joint kind)."""
+        return gainset.from_table(self.data["zn"], where="zn")
+
+    @property
+    def itae(self) -> dict:
+        """ITAE per joint kind (or joint) and its "total", of the tuned set."""
+        return dict(self.data["itae"])
+
+    @property
+    def sides(self) -> str:
+        return self.data.get("sides", "shared")
+
+    def to_dict(self) -> dict:
+        """result.json's content (a copy; a diverged score, +inf, as None as in the file)."""
+        from exojax import run_dir  # noqa: PLC0415
+
+        return run_dir.json_safe(copy.deepcopy(self.data))
+
+    @classmethod
+    def load(cls, path: str | pathlib.Path) -> Result:
+        """The Result of a run directory (or of its result.json)."""
+        path = pathlib.Path(path)
+        file = path / "result.json" if path.is_dir() else path
+        return cls(json.loads(file.read_text()), file.parent)
+
+
+@dataclasses.dataclass(frozen=True)
+class Metrics:
+    """One gain set re-simulated: metrics.json's content, the gains, and the traces."""
+
+    data: dict
+    gains: gainset.GainSet
+    traces: dict = dataclasses.field(repr=False, default_factory=dict)
+
+    @property
+    def itae(self) -> dict:
+        """ITAE per joint kind (or joint) and its "total"."""
+        return dict(self.data["itae"])
+
+    @property
+    def diverged(self) -> bool:
+        return bool(self.data.get("diverged", False))
+
+    def to_dict(self) -> dict:
+        """metrics.json's content: the metrics and the gains."""
+        return dict(copy.deepcopy(self.data), gains=self.gains.to_dict())
+
+
+def load_config(config: cfg.Config | str | pathlib.Path) -> cfg.Config:
+    """A Config as given, or read from an experiment TOML or a run's config.json (checked)."""
+    if isinstance(config, cfg.Config):
+        return cfg.validate(config)
+    if isinstance(config, str | pathlib.Path):
+        return cfg.load(config)
+    raise cfg.ConfigError(f"config must be a Config or a path, got {type(config).__name__}")
+
+
+def tune(
+    config: cfg.Config | str | pathlib.Path,
+    out: str | pathlib.Path | None = None,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: Callable[[int, int, dict, float], None] | None = None,
+) -> Result:
+    """Tune a configuration: Z-N, then the swarms; `exojax.tune.run` with a notebook's defaults.
+
+    Args:
+        config: a Config, or the path of an experiment TOML or a run's config.json.
+        out: the run directory; None tunes in a temporary one and keeps only the Result.
+        resume, force: continue the run in `out`, or discard it and start over.
+        progress: called after every iteration with (k, K, best ITAE per swarm, seconds).
+
+    Returns:
+        The Result (result.json's content).
+    """
+    from exojax import tune as driver  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
+
+    config = load_config(config)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="exojax-tune-") as tmp:
+            return Result(driver.run(config, pathlib.Path(tmp) / "run", progress=progress))
+    out = pathlib.Path(out)
+    return Result(driver.run(config, out, resume=resume, force=force, progress=progress), out)
+
+
+def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "mujoco") -> Metrics:
+    """Re-simulate one gain set over the configuration's horizon (the C engine by default).
+
+    Args:
+        gains: a GainSet, a Result, the path of a gains file (result.json, `{"gains": ...}`,
+            gains.yaml), a table `{"hip": {"kp", "ki", "kd"}, ...}` (or per joint), or an array
+            (3, 3) or (6, 3).
+        config: a Config, or the path of an experiment TOML or a run's config.json.
+        backend: "mujoco" or "mjx".
+
+    Returns:
+        The Metrics (metrics.json's content, the gain set and the traces).
+    """
+    from exojax import evaluate as evaluation  # noqa: PLC0415
+
+    gain_set = gainset.coerce(gains)
+    report, traces = evaluation.simulate(load_config(config), gain_set, backend)
+    return Metrics(report, gain_set, traces)
