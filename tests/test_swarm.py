@@ -277,10 +277,52 @@ def test_cooperative_rollouts_put_each_particle_in_the_bests_context():
         np.testing.assert_array_equal(fitness[j], itae[j * 4 : (j + 1) * 4, j])
 
 
+@pytest.mark.parametrize("groups", [3, 6])
 @pytest.mark.parametrize("mode", swarm.MODES)
-def test_uniform_position_runs_one_gain_set_everywhere(mode):
-    """uniform_position gives a swarm every one of whose rollouts runs the given gains."""
-    gains = jnp.arange(9.0).reshape(3, 3)
+def test_uniform_position_runs_one_gain_set_everywhere(mode, groups):
+    """uniform_position gives a swarm every one of whose rollouts runs the given gains, for a
+    shared set (3 groups) and one with the sides apart (6)."""
+    gains = jnp.arange(3.0 * groups).reshape(groups, 3)
     position, center = swarm.uniform_position(gains, mode, 5)
     for g in swarm.to_gains(position, mode, center):
         np.testing.assert_array_equal(g, gains)
+    np.testing.assert_array_equal(swarm.best_set(center, mode), gains)
+
+
+def test_six_swarms_per_joint_each_scored_by_its_own_joint():
+    """With the sides apart, per-joint mode runs six swarms: particle p of swarm j is joint j of
+    rollout p, and swarm j's fitness is joint j's ITAE."""
+    p = 4
+    position = jnp.arange(6 * p * 3, dtype=float).reshape(6, p, 3)
+    gains = swarm.to_gains(position, "per_joint")
+    assert gains.shape == (p, 6, 3)
+    np.testing.assert_array_equal(gains[2, 4], position[4, 2])
+    itae = jnp.arange(p * 6, dtype=float).reshape(p, 6)
+    fitness = swarm.to_fitness(itae, "per_joint")
+    assert fitness.shape == (6, p)
+    np.testing.assert_array_equal(fitness[5, 1], itae[1, 5])
+
+
+def test_joint_mode_over_eighteen_gains():
+    """Joint mode with the sides apart is one swarm over 18 gains whose centre maps back to the
+    six joints' set, scored by the sum over the six joints."""
+    zn = jnp.arange(18.0).reshape(6, 3)
+    center = swarm.swarm_center(zn, "joint")
+    assert center.shape == (1, 18)
+    np.testing.assert_array_equal(swarm.to_gains(center[:, None], "joint")[0], zn)
+    np.testing.assert_array_equal(swarm.best_set(center, "joint"), zn)
+    itae = jnp.ones((5, 6))
+    np.testing.assert_array_equal(swarm.to_fitness(itae, "joint"), jnp.full((1, 5), 6.0))
+
+
+def test_cooperative_with_six_swarms():
+    """Cooperative rollout j*P+p runs joint j (of six) at particle p, the others at their bests."""
+    position = jax.random.uniform(jax.random.key(4), (6, 2, 3))
+    context = jnp.arange(18.0).reshape(6, 3) + 100.0
+    gains = swarm.to_gains(position, "cooperative", context)
+    assert gains.shape == (12, 6, 3)
+    np.testing.assert_array_equal(gains[4 * 2 + 1], context.at[4].set(position[4, 1]))
+    itae = jnp.arange(72.0).reshape(12, 6)
+    fitness = swarm.to_fitness(itae, "cooperative")
+    assert fitness.shape == (6, 2)
+    np.testing.assert_array_equal(fitness[4], itae[8:10, 4])

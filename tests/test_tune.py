@@ -12,17 +12,26 @@ import numpy as np
 import pytest
 import yaml
 
-from exojax import JOINT_KINDS, cli
+from exojax import JOINT_KINDS, JOINT_NAMES, cli
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 QUICK = ROOT / "experiments" / "quick.toml"
 PAPER = ROOT / "experiments" / "paper.toml"
 
 
-def _config(tmp_path, steps=200, particles=6, iterations=5, backend="mujoco", method="apso"):
-    path = tmp_path / f"c_{steps}_{particles}_{iterations}_{backend}_{method}.toml"
+def _config(
+    tmp_path,
+    steps=200,
+    particles=6,
+    iterations=5,
+    backend="mujoco",
+    method="apso",
+    sides="shared",
+    mode="per_joint",
+):
+    path = tmp_path / f"c_{steps}_{particles}_{iterations}_{backend}_{method}_{sides}_{mode}.toml"
     path.write_text(
-        f"[run]\nsteps = {steps}\nbackend = '{backend}'\n"
+        f"[run]\nsteps = {steps}\nbackend = '{backend}'\nsides = '{sides}'\nmode = '{mode}'\n"
         f"[swarm]\nparticles = {particles}\niterations = {iterations}\nmethod = '{method}'\n"
     )
     return path
@@ -57,6 +66,7 @@ def test_result_has_the_contract_shape(quick_run):
     ):
         assert key in result
     assert result["backend"] == "mujoco" and result["method"] == "apso"
+    assert "sides" not in result, "a shared run keeps the contract's keys"
     assert set(result["gains"]) == set(JOINT_KINDS)
     for kind in JOINT_KINDS:
         assert set(result["gains"][kind]) == {"kp", "ki", "kd"}
@@ -333,9 +343,7 @@ def test_mjx_backend_end_to_end_compiles_its_iteration_once(tmp_path):
 def test_cooperative_mode_runs_end_to_end(tmp_path):
     """Cooperative swarms (each particle scored beside the other joints' bests) tune end to end,
     with three rollouts per particle and bests that never worsen."""
-    cfg_path = _config(tmp_path, iterations=4)
-    text = cfg_path.read_text().replace("[run]\n", "[run]\nmode = 'cooperative'\n")
-    cfg_path.write_text(text)
+    cfg_path = _config(tmp_path, iterations=4, mode="cooperative")
     out = tmp_path / "coop"
     result = _tune(cfg_path, out)
     assert result["mode"] == "cooperative"
@@ -344,3 +352,82 @@ def test_cooperative_mode_runs_end_to_end(tmp_path):
         best = history["best"][kind]
         assert all(b2 <= b1 for b1, b2 in zip(best, best[1:], strict=False))
         assert np.isfinite(result["itae"][kind])
+
+
+@pytest.fixture(scope="module")
+def separate_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("separate")
+    out = tmp / "run"
+    return out, _tune(_config(tmp, particles=4, iterations=3, sides="separate"), out)
+
+
+def test_separate_sides_tune_six_joints_apart(separate_run):
+    """With sides "separate", six swarms tune the joints apart: result.json, history and
+    gains.yaml hold both sides; Z-N stays per kind, its ITAE the sum of its two sides."""
+    out, result = separate_run
+    assert result["sides"] == "separate"
+    assert list(result["gains"]) == list(JOINT_NAMES)
+    assert list(result["itae"]) == [*JOINT_NAMES, "total"]
+    assert result["itae"]["total"] == pytest.approx(sum(result["itae"][j] for j in JOINT_NAMES))
+    assert result["gains"]["hip_l"] != result["gains"]["hip_r"], "the sides were tuned apart"
+    for kind in JOINT_KINDS:
+        sides = result["zn_itae"][f"{kind}_l"] + result["zn_itae"][f"{kind}_r"]
+        assert result["zn"][kind]["itae"] == pytest.approx(sides)
+    history = json.loads((out / "history.json").read_text())
+    assert list(history["best"]) == list(JOINT_NAMES)
+    for best in history["best"].values():
+        assert all(b2 <= b1 for b1, b2 in zip(best, best[1:], strict=False))
+    ros = yaml.safe_load((out / "gains.yaml").read_text())
+    assert ros["exojax"]["sides"] == "separate"
+    pid = ros["pid_controller"]["ros__parameters"]["gains"]
+    assert pid["knee_r"]["p"] == result["gains"]["knee_r"]["kp"]
+    assert pid["knee_l"]["p"] == result["gains"]["knee_l"]["kp"]
+
+
+@pytest.mark.parametrize("gains_file", ["result.json", "gains.yaml"])
+def test_separate_result_and_gains_yaml_evaluate_per_joint(separate_run, tmp_path, gains_file):
+    """`evaluate --gains` on a separate run's result.json or gains.yaml re-simulates the six
+    joints' gains and reproduces the run's ITAE per joint."""
+    out, result = separate_run
+    ev = tmp_path / "ev"
+    assert cli.main(["evaluate", "--gains", str(out / gains_file), "--out", str(ev)]) == 0
+    report = json.loads((ev / "metrics.json").read_text())
+    assert report["sides"] == "separate" and report["gains"] == result["gains"]
+    for joint in (*JOINT_NAMES, "total"):
+        assert report["itae"][joint] == pytest.approx(result["itae"][joint], rel=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["per_joint", "cooperative", "joint"])
+def test_separate_sides_resume_to_the_same_gains(tmp_path, mode):
+    """With the sides apart (six swarms, or one over 18 gains), a stopped and resumed run ends
+    with an uninterrupted run's gains and history."""
+    from exojax import config, tune
+
+    cfg = config.load(
+        _config(tmp_path, steps=100, particles=3, iterations=4, sides="separate", mode=mode)
+    )
+    whole = tune.run(cfg, tmp_path / "whole")
+    assert tune.run(cfg, tmp_path / "part", stop_after=2) == {}
+    resumed = tune.run(cfg, tmp_path / "part", resume=True)
+    assert list(whole["gains"]) == list(JOINT_NAMES)
+    assert resumed["gains"] == whole["gains"] and resumed["itae"] == whole["itae"]
+    h1 = json.loads((tmp_path / "whole" / "history.json").read_text())
+    h2 = json.loads((tmp_path / "part" / "history.json").read_text())
+    names = ["total"] if mode == "joint" else list(JOINT_NAMES)
+    assert list(h1["best"]) == names
+    for key in ("best", "combined", "w", "c1", "c2"):
+        assert h1[key] == h2[key], key
+
+
+def test_a_run_started_before_sides_existed_resumes(tmp_path):
+    """A config.json written before `run.sides` existed (no such key) resumes as the shared run
+    it was, instead of being refused as another configuration."""
+    from exojax import config, tune
+
+    cfg = config.load(_config(tmp_path, steps=100, particles=3, iterations=2))
+    assert tune.run(cfg, tmp_path / "run", stop_after=1) == {}
+    stored = json.loads((tmp_path / "run" / "config.json").read_text())
+    del stored["run"]["sides"]
+    (tmp_path / "run" / "config.json").write_text(json.dumps(stored))
+    result = tune.run(cfg, tmp_path / "run", resume=True)
+    assert set(result["gains"]) == set(JOINT_KINDS)
