@@ -232,3 +232,47 @@ def test_warp_without_warp_lang_is_one_line_and_leaves_run_untouched(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all("pip install warp-lang" in line for line in err), err
     assert not (tmp_path / "b" / "results.json").exists()
+
+
+def test_evaluate_without_a_config_is_refused(tmp_path, capsys):
+    """A gains file with no config.json beside it and no --config is refused with one line and
+    exit 2, instead of silently running the default configuration; nothing is written."""
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    line = _one_line_exit_2(
+        capsys, ["evaluate", "--gains", str(gains), "--out", str(tmp_path / "o")]
+    )
+    assert "no config.json beside" in line and "--config" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_diverged_evaluation_says_so_and_exits_1(tmp_path, capsys):
+    """An evaluation whose rollout diverges (here: any error beyond 1e-9 rad counts) says so on
+    stdout and exits 1, its metrics marked diverged."""
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    strict = _write(tmp_path / "strict.toml", "[run]\nsteps = 50\n[control]\nmax_error = 1e-9\n")
+    out = tmp_path / "ev"
+    code = cli.main(["evaluate", "--gains", str(gains), "--config", str(strict), "--out", str(out)])
+    stdout = capsys.readouterr().out
+    assert code == 1
+    assert stdout.startswith("diverged")
+    assert json.loads((out / "metrics.json").read_text())["diverged"] is True
+
+
+def test_evaluate_reads_a_gains_yaml_of_the_former_form(tmp_path):
+    """A gains.yaml as earlier versions wrote it (joint_trajectory_controller {p, i, d}) is read
+    by `evaluate --gains` as the shared set it holds."""
+    import yaml
+
+    joints = {
+        f"{kind}_{side}": {"p": g["kp"], "i": g["ki"], "d": g["kd"]}
+        for side in ("l", "r")
+        for kind, g in GOOD_GAINS["gains"].items()
+    }
+    path = _write(
+        tmp_path / "gains.yaml",
+        yaml.safe_dump({"joint_trajectory_controller": {"ros__parameters": {"gains": joints}}}),
+    )
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--gains", str(path), "--config", str(QUICK), "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert json.loads((out / "metrics.json").read_text())["gains"] == GOOD_GAINS["gains"]

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from exojax import JOINT_KINDS, cli
+from exojax import JOINT_KINDS, JOINT_NAMES, cli
 from exojax.experiments import compare, render, report
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -258,3 +258,27 @@ def test_render_replays_the_simulated_motion(tiny, tmp_path):
     assert info["trunk_x_travel_m"] > 0.0  # the trunk slides along the bars
     assert (tmp_path / "filmstrip.png").stat().st_size > 20_000
     assert (tmp_path / "gait.gif").stat().st_size > 20_000
+
+
+def test_separate_sides_compare_shows_both_sides(tmp_path):
+    """With the sides tuned apart, results.json and report.md's tables have a row per joint
+    (both sides), Z-N's gains on both sides, and the numbers are the re-simulation's."""
+    config = tmp_path / "separate.toml"
+    config.write_text(
+        "[run]\nsteps = 100\nbackend = 'mujoco'\nsides = 'separate'\n"
+        "[swarm]\nparticles = 3\niterations = 2\n"
+    )
+    out = tmp_path / "cmp"
+    assert compare.main(["--config", str(config), "--out", str(out), "--seeds", "1"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    text = (out / "report.md").read_text()
+    assert results["sides"] == "separate" and results["summary"]["names"] == list(JOINT_NAMES)
+    zn = results["methods"]["zn"][0]
+    assert zn["gains"]["hip_l"] == zn["gains"]["hip_r"], "Z-N seeds both sides alike"
+    apso = results["methods"]["apso"][0]
+    assert set(apso["gains"]) == set(JOINT_NAMES) == set(apso["swarm_best_itae"])
+    for joint in JOINT_NAMES:
+        assert apso["metrics"]["itae"][joint] == pytest.approx(apso["tune_itae"][joint], rel=1e-9)
+        for label in ("Kp", "mean error (°)", "ITAE"):
+            assert any(line.startswith(f"| {joint} | {label}") for line in text.splitlines())
+    assert "sides separate" in text
