@@ -73,22 +73,22 @@ def _progress(name: str):
     return callback
 
 
-def _tune(config, run_dir: pathlib.Path, zn_result: dict, name: str) -> dict:
+def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
     """result.json of one tune: read back where finished, resumed where started, else run."""
     from exojax import tune  # noqa: PLC0415
 
-    if (run_dir / "result.json").exists():
-        stored = json.loads((run_dir / "config.json").read_text())
-        from exojax import run_dir as rd  # noqa: PLC0415
+    if (path / "result.json").exists():
+        stored = json.loads((path / "config.json").read_text())
+        from exojax import run_dir  # noqa: PLC0415
 
         # The engine aside: an `auto` comparison pins the engine it chose into each run.
-        if not rd.matches(stored, config):
-            raise CompareError(f"{run_dir} was run with another configuration: use --force")
+        if not run_dir.matches(stored, config):
+            raise CompareError(f"{path} was run with another configuration: use --force")
         _say(f"{name}: finished earlier, read back")
-        return json.loads((run_dir / "result.json").read_text())
-    resume = (run_dir / "config.json").exists()
+        return json.loads((path / "result.json").read_text())
+    resume = (path / "config.json").exists()
     _say(f"{name}: {'resuming' if resume else 'tuning'}")
-    return tune.run(config, run_dir, resume=resume, progress=_progress(name), zn_result=zn_result)
+    return tune.run(config, path, resume=resume, progress=_progress(name), zn_result=zn_result)
 
 
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
