@@ -398,7 +398,7 @@ def test_separate_result_and_gains_yaml_evaluate_per_joint(separate_run, tmp_pat
 
 
 @pytest.mark.parametrize("mode", ["per_joint", "cooperative", "joint"])
-def test_separate_sides_resume_to_the_same_gains(tmp_path, mode):
+def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode):
     """With the sides apart (six swarms, or one over 18 gains), a stopped and resumed run ends
     with an uninterrupted run's gains and history."""
     from exojax import config, tune
@@ -406,8 +406,10 @@ def test_separate_sides_resume_to_the_same_gains(tmp_path, mode):
     cfg = config.load(
         _config(tmp_path, steps=100, particles=3, iterations=4, sides="separate", mode=mode)
     )
-    whole = tune.run(cfg, tmp_path / "whole")
-    assert tune.run(cfg, tmp_path / "part", stop_after=2) == {}
+    # The default model's Z-N stage, as the separate run computed it: shared to save time.
+    zn_result = json.loads((separate_run[0] / "zn.json").read_text())
+    whole = tune.run(cfg, tmp_path / "whole", zn_result=zn_result)
+    assert tune.run(cfg, tmp_path / "part", stop_after=2, zn_result=zn_result) == {}
     resumed = tune.run(cfg, tmp_path / "part", resume=True)
     assert list(whole["gains"]) == list(JOINT_NAMES)
     assert resumed["gains"] == whole["gains"] and resumed["itae"] == whole["itae"]
