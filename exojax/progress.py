@@ -1,0 +1,97 @@
+"""Progress of long work (Z-N, a tune's iterations, evaluations) on stderr.
+
+On a terminal a tqdm bar, redrawn in place; elsewhere (a CI log, `nohup`, a file) tqdm's bar
+would be a stream of carriage returns, so there a plain line is written each time another
+`every` of the work is done, and at the end.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+def _format(values: dict) -> str:
+    return " ".join(
+        f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in values.items()
+    )
+
+
+class Progress:
+    """`total` steps of one piece of work, reported as they finish.
+
+    Args:
+        total: steps in all.
+        desc: what is being done, e.g. "tune" or "Z-N".
+        stream: where to report; stderr by default.
+        every: in a log, the fraction of the work between two lines.
+        interactive: redraw a bar in place; by default when `stream` is a terminal.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        desc: str,
+        stream: TextIO | None = None,
+        every: float = 0.05,
+        interactive: bool | None = None,
+    ):
+        self.total, self.desc = max(int(total), 1), desc
+        self.stream = sys.stderr if stream is None else stream
+        if interactive is None:
+            isatty = getattr(self.stream, "isatty", None)
+            interactive = bool(isatty and isatty())
+        self._bar = None
+        if interactive:
+            from tqdm import tqdm  # noqa: PLC0415  (only where a bar is drawn)
+
+            self._bar = tqdm(total=self.total, desc=desc, file=self.stream, dynamic_ncols=True)
+        self._every = max(1, round(every * self.total))
+        self._next = self._every
+        self._start = time.perf_counter()
+        self._first_done = None  # (time, steps) when this invocation first reported
+
+    def update(self, done: int, **status) -> None:
+        """`done` steps finished so far (a resumed run starts above 0); `status` is shown."""
+        now = time.perf_counter()
+        if self._first_done is None:
+            self._first_done = (self._start, done - 1 if done > 0 else 0)
+        if self._bar is not None:
+            self._bar.update(done - self._bar.n)
+            if status:
+                self._bar.set_postfix_str(_format(status), refresh=True)
+            return
+        if done < self._next and done < self.total:
+            return
+        while self._next <= done:
+            self._next += self._every
+        t0, done0 = self._first_done
+        rate = (done - done0) / max(now - t0, 1e-9)
+        left = (self.total - done) / rate if rate > 0 else float("nan")
+        line = f"{self.desc}: {done}/{self.total} ({100 * done / self.total:.0f} %)"
+        if status:
+            line += f"  {_format(status)}"
+        line += f"  {_interval(now - t0)} elapsed"
+        if done < self.total:
+            line += f", {_interval(left)} left"
+        self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _interval(seconds: float) -> str:
+    if seconds != seconds:  # nan: no rate yet
+        return "?"
+    from tqdm import tqdm  # noqa: PLC0415
+
+    return tqdm.format_interval(seconds)
