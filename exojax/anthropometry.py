@@ -73,3 +73,39 @@ def hat_mass(subject: Subject) -> float:
 
 def ankle_height(subject: Subject) -> float:
     return ANKLE_HEIGHT_FRACTION * subject.height
+
+
+# The subjects exojax supports: Winter's fractions and the model's joint ranges, actuator limits
+# and Z-N settings are checked (tests/test_zn.py runs Z-N at both corners) from the smallest to
+# the largest. It spans the fit ranges of FDA-cleared exoskeletons' labelling: ReWalk 1.60-1.90 m
+# up to 100 kg, HAL 1.50-1.90 m and 40-100 kg, others up to 1.92 m and 120 kg or 2.0 m (table
+# "Reported size and weight restrictions for users", https://orthexo.de/en/fda-approval, 2023).
+HEIGHT_RANGE = (1.50, 1.95)  # m
+MASS_RANGE = (45.0, 110.0)  # kg
+# Body-mass index, kg/m^2: below 16 is WHO's severe thinness (WHO Technical Report Series 854,
+# 1995), from 40 its obese class III (TRS 894, 2000); Dempster's cadaver fractions, which
+# Winter tabulates, describe neither build.
+BMI_RANGE = (16.0, 40.0)
+
+
+def bmi(subject: Subject) -> float:
+    """Body-mass index, kg/m^2."""
+    return subject.mass / subject.height**2
+
+
+def unsupported(subject: Subject) -> str | None:
+    """Why `subject` lies outside the supported range, in one line; None if it lies inside."""
+    (h_lo, h_hi), (m_lo, m_hi), (b_lo, b_hi) = HEIGHT_RANGE, MASS_RANGE, BMI_RANGE
+    if not h_lo <= subject.height <= h_hi:
+        return (
+            f"subject.height {subject.height} m is outside the supported range "
+            f"{h_lo:.2f}-{h_hi:.2f} m"
+        )
+    if not m_lo <= subject.mass <= m_hi:
+        return f"subject.mass {subject.mass} kg is outside the supported range {m_lo:g}-{m_hi:g} kg"
+    if not b_lo <= bmi(subject) <= b_hi:
+        return (
+            f"subject BMI {bmi(subject):.1f} kg/m^2 ({subject.mass} kg at {subject.height} m) "
+            f"is outside the supported range {b_lo:g}-{b_hi:g} kg/m^2"
+        )
+    return None

@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import NamedTuple
 
 import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES, model, pid
+from exojax import GAIN_NAMES, JOINT_KINDS, model, pid
 
 Simulate = Callable[[np.ndarray], np.ndarray]
 
@@ -33,28 +33,46 @@ class ZNError(RuntimeError):
 
 @dataclasses.dataclass(frozen=True)
 class ZNConfig:
-    """What a Z-N search holds fixed. Per-kind tuples are ordered hip, knee, ankle."""
+    """What a Z-N search holds fixed.
+
+    Nothing here is tuned to one subject: the pose, the ladder, each test's length and the
+    holding gains are derived from the model at hand (`plan`). The per-kind tuples (hip, knee,
+    ankle) override a derivation when given; empty, the default, means derived.
+    """
 
     step: float = 0.05  # rad: small, so the loop stays linear until it nears Ku
-    # Mid-range, away from every joint limit (the knee's is -0.09 rad).
-    pose: tuple[float, float, float] = (0.2, 0.4, 0.0)
-    # N m/rad. On the exo Ku is near b/tau (damping over actuator lag: 200, 150, 50), so 32
-    # rungs from these reach three times that, and a rung is 10 % of Ku or less.
-    kp_start: tuple[float, float, float] = (20.0, 15.0, 5.0)
-    kp_step: tuple[float, float, float] = (20.0, 15.0, 5.0)
+    # The test pose: each joint this fraction of the way from its lower to its upper limit.
+    # Mid-range is the farthest from both stops whatever the model's ranges, so neither the step
+    # nor the oscillation reaches a limit (limits are not disabled with the contacts).
+    pose_fraction: float = 0.5
+    pose: tuple[float, ...] = ()  # rad per kind, inside the joints' ranges
+    # The ladder climbs in rungs of `rung` times b/tau (the tested joint's damping over its
+    # actuator's lag). These loops are damping-dominated: Ku = b/tau + b^2/J + b k tau/J for a
+    # continuous lagged pendulum (J inertia, k gravity stiffness), and the sampled loop is a few
+    # percent lower, so b/tau is Ku's scale for every subject. A rung is then under 10 % of Ku,
+    # and max_rungs reach five times b/tau.
+    rung: float = 0.08
+    kp_start: tuple[float, ...] = ()  # N m/rad per kind
+    kp_step: tuple[float, ...] = ()  # N m/rad per kind
     candidates: int = 32  # per batch call: the per-step Python work is shared, 32 cost 2x of 4
     max_rungs: int = 64
     precision: float = 0.01  # relative width of the final bracket
-    duration: float = 6.0  # s: seven periods of the slowest loop (hip, Tu near 0.8 s)
+    # Each test runs this many periods of its loop as estimated by 2 pi sqrt(J tau / b), the
+    # lagged pendulum's without gravity, which is longer than the true one (gravity stiffens).
+    periods: float = 8.0
+    duration: float = 0.0  # s; 0 derives it from `periods`
     # Joints not under test are held by a lag-free PD, a joint spring-damper in the model copy
-    # (damping is integrated implicitly, so it can be this stiff): about 100 rad/s and damping
-    # ratio 0.7 on each joint's inertia at the pose (4.5, 0.86, 0.052 kg m^2). The leg then moves
-    # as one rigid body at every test's frequency (7-31 rad/s), the single-joint loop the
-    # paper's transfer functions describe; from 0.7 to 2 times this frequency Ku moves < 4 %.
-    # Held through the lagged actuators, holds that stiff oscillated themselves, and with softer
-    # ones the hip's Ku went from 190 to over 3000 (a knee mode) as the knee's hold halved.
-    hold_kp: tuple[float, float, float] = (45000.0, 8600.0, 520.0)  # N m/rad
-    hold_kd: tuple[float, float, float] = (630.0, 120.0, 7.3)  # N m s/rad
+    # (damping is integrated implicitly, so it can be this stiff): natural frequency
+    # `hold_frequency` and damping ratio `hold_damping_ratio` on each joint's own inertia at the
+    # pose (its mass-matrix diagonal, the others locked, armature included), the joint's damping
+    # counted in. The leg then moves as one rigid body at every test's frequency (about 5 to
+    # 40 rad/s over the supported subjects), the single-joint loop the paper's transfer functions
+    # describe. Held through the lagged actuators, holds that stiff oscillated themselves, and
+    # with much softer ones a knee mode set the hip's Ku.
+    hold_frequency: float = 100.0  # rad/s
+    hold_damping_ratio: float = 0.7
+    hold_kp: tuple[float, ...] = ()  # N m/rad per kind
+    hold_kd: tuple[float, ...] = ()  # N m s/rad per kind, added to the joint's own damping
     # Amplitude ratio over one period below which an oscillation decays. Not 1: a limit
     # cycle's fitted ratio scatters about 1 by a few 1e-4. Close to 1 because these loops are
     # damping-dominated (Ku near b/tau) and their decay changes slowly with Kp: on the test
@@ -186,58 +204,85 @@ def zn_gains(ku: float, tu: float) -> tuple[float, float, float]:
     return 0.6 * ku, 1.2 * ku / tu, 0.075 * ku * tu
 
 
-def make_joint_loop(
-    mj_model: mujoco.MjModel,
-    tested: Sequence[str],
-    pose: dict[str, float],
-    config: ZNConfig,
-    held: dict[str, tuple[float, float]] | None = None,
-    qpos0: np.ndarray | None = None,
-    channels: np.ndarray | None = None,
-) -> Simulate:
-    """`simulate` for any model whose hinge joints drive actuators of the same names.
+class Rig(NamedTuple):
+    """One Z-N test on a model: the joints under the P loop, the joints held, and the start.
 
-    Contacts are off (the loop runs in the air: the ground would mask the oscillation). The
-    `tested` joints run the real PID law with gains (kp, 0, 0), saturated at the ctrlrange; the
-    reference of the first steps by `config.step` from `pose` and the others stay at it, so that
-    every mode of the group is excited (stepping a left and right joint alike would leave their
-    antisymmetric mode at rest). The `held` joints get a lag-free PD about `pose`, written into
-    the model copy as a joint spring-damper.
+    Ids index the model's joints and actuators (as `model.Addresses` holds them), so that the
+    test does not depend on what a model calls its joints.
+    """
+
+    tested: np.ndarray  # (k,) joint ids under the P loop
+    actuators: np.ndarray  # (k,) the actuator driving each tested joint
+    held: np.ndarray  # (h,) joint ids held by a lag-free PD about their start angle
+    hold_kp: np.ndarray  # (h,) N m/rad
+    hold_kd: np.ndarray  # (h,) N m s/rad, added to each held joint's own damping
+    qpos0: np.ndarray  # (nq,) the start, every tested and held joint at its test angle
+    channels: np.ndarray  # (c, k) weights of the tested joints' angles in each trace
+
+
+def loop_model(mj_model: mujoco.MjModel, rig: Rig) -> mujoco.MjModel:
+    """A copy of the model as the test runs it.
+
+    Contacts are off (the loop runs in the air: the ground would mask the oscillation). Each
+    held joint's PD is written in as its spring (about its start angle) and extra damping. Each
+    tested actuator gets a constant bias force that holds the start against gravity, a
+    feedforward without lag, so that the loop oscillates about the start, where it is
+    linearised. Without it the leg first falls until Kp times the error carries its weight
+    (0.1 to 0.25 rad at the hip for the largest subject), and that large swing, decaying slowly,
+    set the hip's antisymmetric mode oscillating at a Kp 14 % below the linear loop's.
+
+    Raises:
+        ZNError: a tested actuator is not a joint's torque source without bias (or affine bias).
+    """
+    m = copy.copy(mj_model)
+    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    for j, kp, kd in zip(rig.held, rig.hold_kp, rig.hold_kd, strict=True):
+        m.jnt_stiffness[j] = kp
+        m.qpos_spring[m.jnt_qposadr[j]] = rig.qpos0[m.jnt_qposadr[j]]
+        m.dof_damping[m.jnt_dofadr[j]] += kd
+    mj_data = mujoco.MjData(m)
+    mj_data.qpos[:] = rig.qpos0
+    mujoco.mj_forward(m, mj_data)
+    for j, a in zip(rig.tested, rig.actuators, strict=True):
+        name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a)) or f"{a}"
+        if m.actuator_trntype[a] != int(mujoco.mjtTrn.mjTRN_JOINT) or m.actuator_trnid[a, 0] != j:
+            raise ZNError(f"actuator {name!r} does not drive joint {_joint_name(m, j)!r}")
+        if m.actuator_biastype[a] == int(mujoco.mjtBias.mjBIAS_NONE):
+            m.actuator_biastype[a] = int(mujoco.mjtBias.mjBIAS_AFFINE)
+            m.actuator_biasprm[a] = 0.0
+        elif m.actuator_biastype[a] != int(mujoco.mjtBias.mjBIAS_AFFINE):
+            raise ZNError(f"actuator {name!r} has a bias other than affine: not a torque source")
+        # At rest qfrc_bias is gravity alone, and the held springs are at their rest angles.
+        gear = m.actuator_gear[a, 0]
+        m.actuator_biasprm[a, 0] += mj_data.qfrc_bias[m.jnt_dofadr[j]] / gear
+    return m
+
+
+def make_joint_loop(mj_model: mujoco.MjModel, rig: Rig, step: float, duration: float) -> Simulate:
+    """`simulate` for a rig on any model whose tested hinge joints each drive an actuator.
+
+    The tested joints run the real PID law with gains (kp, 0, 0), saturated at the ctrlrange,
+    on `loop_model`; the reference of the first steps by `step` from its start and the others
+    stay at theirs, so that every mode of the group is excited (stepping a left and right joint
+    alike would leave their antisymmetric mode at rest).
 
     Args:
         mj_model: the model (left unchanged: the loop runs on a copy).
-        tested: hinge joints under test, k of them.
-        pose: joint name -> angle, rad, for every tested and held joint.
-        config: step and duration.
-        held: joint name -> (kp, kd) of its holding PD, N m/rad and N m s/rad.
-        qpos0: (nq,) initial state; by default the model's qpos0 with `pose` set.
-        channels: (c, k) weights of the tested joints' angles in each trace; identity if None.
+        rig: the tested and held joints, the holding gains and the start.
+        step: the first tested joint's reference step, rad.
+        duration: length of each simulation, s.
 
     Returns:
         simulate: kps (n,) -> traces (n, c, T), rad, sampled before each physics step; nan
         for a simulation that failed.
     """
-    held = held or {}
-    joints = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in tested]
-    acts = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in tested]
-    hold = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in held]
-    if min(joints + acts + hold, default=-1) < 0:
-        raise model.ModelError(f"model lacks a joint or actuator among {[*tested, *held]}")
-    m = copy.copy(mj_model)
-    m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-    for j, (name, (kp, kd)) in zip(hold, held.items(), strict=True):
-        m.jnt_stiffness[j] = kp
-        m.qpos_spring[m.jnt_qposadr[j]] = pose[name]
-        m.dof_damping[m.jnt_dofadr[j]] += kd
-    qadr = m.jnt_qposadr[joints]
-    if qpos0 is None:
-        qpos0 = m.qpos0.copy()
-        qpos0[m.jnt_qposadr[joints + hold]] = [pose[j] for j in [*tested, *held]]
-    qref = np.array([pose[j] for j in tested])
-    qref[0] += config.step
-    channels = np.eye(len(tested)) if channels is None else np.asarray(channels, dtype=float)
+    m = loop_model(mj_model, rig)
+    tested, acts, qpos0, channels = rig.tested, rig.actuators, rig.qpos0, rig.channels
+    qadr = m.jnt_qposadr[tested]
+    qref = qpos0[qadr].copy()
+    qref[0] += step
     limit = m.actuator_ctrlrange[acts, 1]
-    dt, steps = float(m.opt.timestep), int(round(config.duration / m.opt.timestep))
+    dt, steps = float(m.opt.timestep), int(round(duration / m.opt.timestep))
 
     def simulate(kps: np.ndarray) -> np.ndarray:
         kps = np.asarray(kps, dtype=float)
@@ -265,34 +310,183 @@ def make_joint_loop(
     return simulate
 
 
-def make_p_loop(mj_model: mujoco.MjModel, kind: str, config: ZNConfig) -> Simulate:
-    """`simulate` for the exoskeleton: the left and right joint of `kind` ("hip", "knee" or
-    "ankle") under test, the others held; traces (n, 2, T) are the two joints' symmetric and
-    antisymmetric motion, (left + right)/2 and (left - right)/2, each one mode family."""
-    tested = (f"{kind}_l", f"{kind}_r")
-    pose = {j: config.pose[i % 3] for i, j in enumerate(JOINT_NAMES)}
-    held = {
-        j: (config.hold_kp[i % 3], config.hold_kd[i % 3])
-        for i, j in enumerate(JOINT_NAMES)
-        if j not in tested
-    }
-    qpos0, _ = model.initial_state(mj_model, np.array([pose[j] for j in JOINT_NAMES]))
-    return make_joint_loop(
-        mj_model, tested, pose, config, held, qpos0, channels=np.array([[0.5, 0.5], [0.5, -0.5]])
+class ZNTest(NamedTuple):
+    """One joint kind's Z-N test as derived for a model: its rig, its ladder and its length."""
+
+    rig: Rig
+    kp_start: float  # N m/rad
+    kp_step: float  # N m/rad
+    duration: float  # s
+
+
+def _joint_name(mj_model: mujoco.MjModel, j: int) -> str:
+    return mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, int(j)) or f"joint {j}"
+
+
+def zn_pose(mj_model: mujoco.MjModel, adr: model.Addresses, config: ZNConfig) -> np.ndarray:
+    """The six joints' angles (6,), rad, during the test: `config.pose` per kind, or each
+    joint `config.pose_fraction` of the way through its range (its qpos0 if it has none).
+
+    Raises:
+        ZNError: a given pose lies outside a joint's range.
+    """
+    lo, hi = mj_model.jnt_range[adr.joint].T
+    limited = mj_model.jnt_limited[adr.joint].astype(bool)
+    if not config.pose:
+        return np.where(limited, lo + config.pose_fraction * (hi - lo), mj_model.qpos0[adr.qpos])
+    pose = np.tile(np.asarray(config.pose, dtype=float), 2)
+    outside = limited & ((pose < lo) | (pose > hi))
+    if outside.any():
+        i = int(np.argmax(outside))
+        raise ZNError(
+            f"zn.pose {JOINT_KINDS[i % 3]} {pose[i]:g} rad is outside the range "
+            f"{lo[i]:g}..{hi[i]:g} rad of joint {_joint_name(mj_model, adr.joint[i])!r}"
+        )
+    return pose
+
+
+def joint_inertia(mj_model: mujoco.MjModel, qpos: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    """Each dof's inertia with every other dof locked (k,), kg m^2: the diagonal of the joint-space
+    mass matrix at `qpos` (nq,), armature included."""
+    mj_data = mujoco.MjData(mj_model)
+    mj_data.qpos[:] = qpos
+    mujoco.mj_forward(mj_model, mj_data)
+    mass = np.zeros((mj_model.nv, mj_model.nv))
+    mujoco.mj_fullM(mj_model, mj_data, mass)
+    return np.diag(mass)[dofs]
+
+
+def holding_pd(
+    inertia: np.ndarray, damping: np.ndarray, frequency: float, damping_ratio: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The PD that gives each joint natural frequency `frequency` (rad/s) and damping ratio
+    `damping_ratio` on its inertia (k,), kg m^2, its own damping (k,), N m s/rad, counted in.
+
+    Returns:
+        (kp (k,) N m/rad, kd (k,) N m s/rad), kd added to the joint's damping (never negative).
+    """
+    kp = inertia * frequency**2
+    kd = np.maximum(2 * damping_ratio * inertia * frequency - damping, 0.0)
+    return kp, kd
+
+
+def actuator_lag(mj_model: mujoco.MjModel, actuators: np.ndarray) -> np.ndarray:
+    """Each actuator's first-order time constant (k,), s.
+
+    Raises:
+        ZNError: an actuator has no first-order lag (dyntype filter or filterexact).
+    """
+    lagged = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
+    for a in actuators:
+        if mj_model.actuator_dyntype[a] not in lagged or mj_model.actuator_dynprm[a, 0] <= 0:
+            name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, int(a))
+            raise ZNError(
+                f"actuator {name or a!r} has no first-order lag (dyntype filter or filterexact)"
+                ", from which Z-N derives its ladder: set zn.kp_start, zn.kp_step, zn.duration"
+            )
+    return mj_model.actuator_dynprm[actuators, 0].copy()
+
+
+def plan(
+    mj_model: mujoco.MjModel,
+    kind: str,
+    config: ZNConfig,
+    adr: model.Addresses | None = None,
+) -> ZNTest:
+    """The Z-N test of one joint kind on the exoskeleton, every setting derived from the model.
+
+    The left and right joint of `kind` ("hip", "knee" or "ankle") are under test and the other
+    four held, all at `zn_pose`; the traces are the two joints' symmetric and antisymmetric
+    motion, (left + right)/2 and (left - right)/2, each one mode family. The holds follow
+    `holding_pd` on each joint's inertia at the pose, the ladder's start and step are
+    `config.rung` times the lowest b/tau of the two tested joints (damping over actuator lag,
+    Ku's scale), and the duration `config.periods` times the longer estimated period; each
+    given in `config` is taken as it is.
+
+    Args:
+        mj_model: the exoskeleton model.
+        kind: the joint kind under test.
+        config: the Z-N settings.
+        adr: the six joints' addresses in role order; looked up in `mj_model` if None.
+
+    Returns:
+        ZNTest.
+
+    Raises:
+        ZNError: a given pose outside a joint's range, or a ladder or duration to derive for a
+            joint without damping or an actuator without a lag.
+    """
+    adr = adr or model.addresses(mj_model)
+    i = JOINT_KINDS.index(kind)
+    tested, held = np.array([i, i + 3]), np.array([r for r in range(6) if r % 3 != i])
+    pose = zn_pose(mj_model, adr, config)
+    qpos0, _ = model.initial_state(mj_model, pose)
+    inertia = joint_inertia(mj_model, qpos0, adr.qvel)
+    damping = mj_model.dof_damping[adr.qvel]
+    hold_kp, hold_kd = holding_pd(
+        inertia, damping, config.hold_frequency, config.hold_damping_ratio
     )
+    hold_kp = np.tile(config.hold_kp, 2) if config.hold_kp else hold_kp
+    hold_kd = np.tile(config.hold_kd, 2) if config.hold_kd else hold_kd
+    rig = Rig(
+        tested=adr.joint[tested],
+        actuators=adr.actuator[tested],
+        held=adr.joint[held],
+        hold_kp=hold_kp[held],
+        hold_kd=hold_kd[held],
+        qpos0=qpos0,
+        channels=np.array([[0.5, 0.5], [0.5, -0.5]]),
+    )
+    kp_start = config.kp_start[i] if config.kp_start else None
+    kp_step = config.kp_step[i] if config.kp_step else None
+    duration = config.duration or None
+    if None in (kp_start, kp_step, duration):
+        b, tau = damping[tested], actuator_lag(mj_model, adr.actuator[tested])
+        if (b <= 0).any():
+            j = adr.joint[tested][np.argmax(b <= 0)]
+            raise ZNError(
+                f"joint {_joint_name(mj_model, j)!r} has no damping, from which Z-N derives its "
+                "ladder: set zn.kp_start, zn.kp_step, zn.duration"
+            )
+        scale = float(np.min(b / tau))
+        kp_start = kp_start or config.rung * scale
+        kp_step = kp_step or config.rung * scale
+        period = 2 * np.pi * np.sqrt(inertia[tested] * tau / b)
+        duration = duration or config.periods * float(period.max())
+    return ZNTest(rig, float(kp_start), float(kp_step), float(duration))
 
 
-def run_zn(mj_model: mujoco.MjModel, config: ZNConfig | None = None) -> dict:
-    """Ku, Tu and Z-N gains of every joint kind: {"hip": {"ku", "tu", "kp", "ki", "kd"}, ...}."""
+def make_p_loop(
+    mj_model: mujoco.MjModel,
+    kind: str,
+    config: ZNConfig,
+    adr: model.Addresses | None = None,
+) -> Simulate:
+    """`simulate` for the exoskeleton's `kind` loop as `plan` derives it: traces (n, 2, T)."""
+    test = plan(mj_model, kind, config, adr)
+    return make_joint_loop(mj_model, test.rig, config.step, test.duration)
+
+
+def run_zn(
+    mj_model: mujoco.MjModel,
+    config: ZNConfig | None = None,
+    adr: model.Addresses | None = None,
+) -> dict:
+    """Ku, Tu and Z-N gains of every joint kind: {"hip": {"ku", "tu", "kp", "ki", "kd"}, ...}.
+
+    Args:
+        mj_model: the exoskeleton model, for any supported subject.
+        config: the Z-N settings; the defaults derive everything from the model.
+        adr: the six joints' addresses in role order; looked up in `mj_model` if None.
+    """
     config = config or default_zn_config()
+    adr = adr or model.addresses(mj_model)
     result = {}
-    for i, kind in enumerate(JOINT_KINDS):
+    for kind in JOINT_KINDS:
+        test = plan(mj_model, kind, config, adr)
+        simulate = make_joint_loop(mj_model, test.rig, config.step, test.duration)
         ku, tu = ultimate_gain(
-            make_p_loop(mj_model, kind, config),
-            float(mj_model.opt.timestep),
-            config.kp_start[i],
-            config.kp_step[i],
-            config,
+            simulate, float(mj_model.opt.timestep), test.kp_start, test.kp_step, config
         )
         result[kind] = {"ku": ku, "tu": tu, **dict(zip(GAIN_NAMES, zn_gains(ku, tu), strict=True))}
     return result
