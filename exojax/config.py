@@ -90,6 +90,10 @@ def _section(name: str, cls, table) -> object:
 
 def validate(config: Config) -> Config:
     """Reject values that would make the run meaningless; returns config unchanged."""
+    unsupported_subject = anthropometry.unsupported(config.subject)
+    per_kind = {
+        k: getattr(config.zn, k) for k in ("pose", "kp_start", "kp_step", "hold_kp", "hold_kd")
+    }
     checks = [
         (config.swarm.particles >= 1, "swarm.particles must be at least 1"),
         (config.swarm.iterations >= 1, "swarm.iterations must be at least 1"),
@@ -105,6 +109,7 @@ def validate(config: Config) -> Config:
             config.subject.height > 0 and config.subject.mass > 0,
             "subject.height and subject.mass must be positive",
         ),
+        (unsupported_subject is None, unsupported_subject),
         (
             config.gait.period > 0 and config.gait.cycles > 0,
             "gait.period and gait.cycles must be positive",
@@ -115,8 +120,20 @@ def validate(config: Config) -> Config:
         (config.swarm.bound_scale >= 1, "swarm.bound_scale must be at least 1 (Z-N in bounds)"),
         (0 <= config.swarm.init_spread <= 1, "swarm.init_spread must be within [0, 1]"),
         (config.zn.step > 0, "zn.step must be positive"),
+        (0 < config.zn.pose_fraction < 1, "zn.pose_fraction must be within (0, 1)"),
+        (config.zn.rung > 0, "zn.rung must be positive"),
+        (config.zn.periods > 0, "zn.periods must be positive"),
+        (config.zn.hold_frequency > 0, "zn.hold_frequency must be positive"),
+        (config.zn.hold_damping_ratio >= 0, "zn.hold_damping_ratio must not be negative"),
+        *(
+            (
+                len(values) in (0, 3),
+                f"zn.{key} must be empty (derived) or three values: hip, knee, ankle",
+            )
+            for key, values in per_kind.items()
+        ),
         (
-            min(config.zn.kp_start) > 0 and min(config.zn.kp_step) > 0,
+            min(config.zn.kp_start + config.zn.kp_step, default=1) > 0,
             "zn.kp_start and zn.kp_step must be positive",
         ),
         (config.zn.candidates >= 2, "zn.candidates must be at least 2"),
@@ -125,11 +142,11 @@ def validate(config: Config) -> Config:
             "zn.max_rungs must be at least zn.candidates",
         ),
         (0 < config.zn.precision < 1, "zn.precision must be within (0, 1)"),
-        (config.zn.duration > 0, "zn.duration must be positive"),
+        (config.zn.duration >= 0, "zn.duration must be 0 (derived) or positive"),
         (0 <= config.zn.settle < 1, "zn.settle must be within [0, 1)"),
         (0 < config.zn.decay_ratio <= 1, "zn.decay_ratio must be within (0, 1]"),
         (
-            min(config.zn.hold_kp) >= 0 and min(config.zn.hold_kd) >= 0,
+            min(config.zn.hold_kp + config.zn.hold_kd, default=0) >= 0,
             "zn.hold_kp and zn.hold_kd must not be negative",
         ),
     ]
