@@ -8,7 +8,10 @@ fixed steps after a small step in the reference, a batch of rungs side by side; 
 narrows the bracket [last decaying, first sustained] to a stated relative precision.
 
 The search sees only `simulate(kps (n,)) -> traces (n, [c,] T)`, so it does not depend on the
-model; `make_joint_loop` builds that callable on `mujoco.batch`, one simulation per gain.
+model; `make_joint_loop` builds that callable on `mujoco.batch`, one simulation per gain, for a
+`Rig` (the joints under test and those held, by id). `plan` derives each joint kind's rig and
+settings from the model at hand (pose, holding gains, ladder, length), so that one
+configuration serves every subject; `exojax.linear_loop` linearises the same rig to check it.
 """
 
 from __future__ import annotations
@@ -65,10 +68,11 @@ class ZNConfig:
     # (damping is integrated implicitly, so it can be this stiff): natural frequency
     # `hold_frequency` and damping ratio `hold_damping_ratio` on each joint's own inertia at the
     # pose (its mass-matrix diagonal, the others locked, armature included), the joint's damping
-    # counted in. The leg then moves as one rigid body at every test's frequency (about 5 to
-    # 40 rad/s over the supported subjects), the single-joint loop the paper's transfer functions
-    # describe. Held through the lagged actuators, holds that stiff oscillated themselves, and
-    # with much softer ones a knee mode set the hip's Ku.
+    # counted in. The leg then moves as one rigid body at every test's frequency (about 7 to
+    # 35 rad/s over the supported subjects), the single-joint loop the paper's transfer functions
+    # describe: on the largest subject, halving the frequency moves the hip's linearised Ku 2 %,
+    # doubling it 0.3 %. Held through the lagged actuators, holds that stiff oscillated
+    # themselves, and with much softer ones a knee mode set the hip's Ku.
     hold_frequency: float = 100.0  # rad/s
     hold_damping_ratio: float = 0.7
     hold_kp: tuple[float, ...] = ()  # N m/rad per kind
@@ -188,7 +192,10 @@ def ultimate_gain(
             kps = kp_start + kp_step * np.arange(rung, min(rung + n, config.max_rungs))
             rung += n
         else:
-            raise ZNError(f"no sustained oscillation up to Kp = {lo:g}: raise max_rungs or kp_step")
+            raise ZNError(
+                f"no sustained oscillation up to Kp = {lo:g}: "
+                "raise zn.max_rungs, zn.rung or zn.kp_step"
+            )
         hit, i, period = try_gains(kps)
         if hit.any():
             lo, hi, tu = (kps[i - 1] if i else lo), kps[i], period
@@ -202,6 +209,10 @@ def ultimate_gain(
 def zn_gains(ku: float, tu: float) -> tuple[float, float, float]:
     """Ziegler and Nichols' classic PID row: Kp = 0.6 Ku, Ki = 1.2 Ku/Tu, Kd = 0.075 Ku Tu."""
     return 0.6 * ku, 1.2 * ku / tu, 0.075 * ku * tu
+
+
+def _joint_name(mj_model: mujoco.MjModel, j: int) -> str:
+    return mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, int(j)) or f"joint {j}"
 
 
 class Rig(NamedTuple):
@@ -317,10 +328,6 @@ class ZNTest(NamedTuple):
     kp_start: float  # N m/rad
     kp_step: float  # N m/rad
     duration: float  # s
-
-
-def _joint_name(mj_model: mujoco.MjModel, j: int) -> str:
-    return mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, int(j)) or f"joint {j}"
 
 
 def zn_pose(mj_model: mujoco.MjModel, adr: model.Addresses, config: ZNConfig) -> np.ndarray:
@@ -467,6 +474,21 @@ def make_p_loop(
     return make_joint_loop(mj_model, test.rig, config.step, test.duration)
 
 
+def plans(
+    mj_model: mujoco.MjModel,
+    config: ZNConfig,
+    adr: model.Addresses | None = None,
+) -> dict[str, ZNTest]:
+    """Every joint kind's test, {"hip": ZNTest, ...}: in milliseconds, with no simulation, so
+    that a caller can check the settings against the model before anything runs or is written.
+
+    Raises:
+        ZNError: as `plan`.
+    """
+    adr = adr or model.addresses(mj_model)
+    return {kind: plan(mj_model, kind, config, adr) for kind in JOINT_KINDS}
+
+
 def run_zn(
     mj_model: mujoco.MjModel,
     config: ZNConfig | None = None,
@@ -480,10 +502,8 @@ def run_zn(
         adr: the six joints' addresses in role order; looked up in `mj_model` if None.
     """
     config = config or default_zn_config()
-    adr = adr or model.addresses(mj_model)
     result = {}
-    for kind in JOINT_KINDS:
-        test = plan(mj_model, kind, config, adr)
+    for kind, test in plans(mj_model, config, adr).items():
         simulate = make_joint_loop(mj_model, test.rig, config.step, test.duration)
         ku, tu = ultimate_gain(
             simulate, float(mj_model.opt.timestep), test.kp_start, test.kp_step, config

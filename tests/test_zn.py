@@ -304,10 +304,11 @@ def test_plan_takes_given_settings_as_they_are(mj_model):
 
 
 def test_a_given_pose_outside_a_joints_range_is_refused_in_one_line(mj_model):
-    """zn.pose outside a joint's range names the kind, the angle and the joint."""
+    """zn.pose outside a joint's range names the kind, the angle and the joint, from `plans`,
+    which derives every test without simulating (a check before anything runs)."""
     config = dataclasses.replace(zn.default_zn_config(), pose=(0.2, 2.5, 0.0))
     with pytest.raises(zn.ZNError, match=r"zn.pose knee 2.5 rad is outside .* 'knee_l'$"):
-        zn.plan(mj_model, "hip", config)
+        zn.plans(mj_model, config)
 
 
 # The corners of the supported range with the least and the most inertia, and the default.
