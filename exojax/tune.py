@@ -162,6 +162,7 @@ def run(
     out = pathlib.Path(out)
     run_dir.check(out, resume, force)
     task = cfg.build_task(config)
+    zn.plans(task.mj_model, config.zn)  # Z-N's settings checked on the model before any write
     choice = choose_backend(config, task.steps, run_dir.started_backend(out) if resume else None)
     backend = choice.backend
     if backend == "mjx":

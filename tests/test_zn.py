@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import JOINT_KINDS, anthropometry, linear_loop, model, rollout_mujoco, task, zn
+from exojax import JOINT_KINDS, anthropometry, linear_loop, model, rollout_mujoco, task, tune, zn
 from exojax import config as cfg
 
 PENDULUM = pathlib.Path(__file__).parent / "models" / "pendulum.xml"
@@ -418,3 +418,11 @@ def test_zn_settings_per_kind_are_derived_when_empty_and_checked_when_given():
         cfg.from_dict({"zn": {"kp_step": [20.0, 15.0]}})
     with pytest.raises(cfg.ConfigError, match="^zn.pose_fraction must be within"):
         cfg.from_dict({"zn": {"pose_fraction": 1.0}})
+
+
+def test_tune_refuses_a_pose_outside_the_range_before_writing(tmp_path):
+    """A tune whose zn.pose lies outside a joint's range stops before its run directory exists."""
+    config = cfg.from_dict({"zn": {"pose": [0.2, 2.5, 0.0]}})
+    with pytest.raises(zn.ZNError, match="zn.pose knee 2.5 rad"):
+        tune.run(config, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
