@@ -289,6 +289,7 @@ def _prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
     """Refuse what cannot run before a file is written; the task, the engine, the directory."""
     run_dir.check(out, resume, force)
     task = cfg.build_task(config)
+    zn.plans(task.mj_model, config.zn)  # Z-N's settings checked on the model before any write
     choice = choose_backend(config, task.steps, run_dir.started_backend(out) if resume else None)
     if choice.backend == "mjx":
         cfg.require_mjx_impl(config.run.mjx_impl)
