@@ -1,9 +1,9 @@
 """A run's configuration: frozen dataclasses of scalars, read from TOML and checked strictly.
 
 An experiment file (`experiments/*.toml`) has one table per part, each optional:
-`[run]` (mode, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[swarm]`, `[zn]`; its
-keys are the fields of the matching dataclass. Anything unknown or mistyped is a `ConfigError`
-with one line naming the key, never a silent default.
+`[run]` (mode, sides, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[swarm]`,
+`[zn]`; its keys are the fields of the matching dataclass. Anything unknown or mistyped is a
+`ConfigError` with one line naming the key, never a silent default.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pathlib
 import tomllib
 import typing
 
-from exojax import anthropometry, gait_file, model, swarm, task, trajectory, zn
+from exojax import anthropometry, gainset, gait_file, model, swarm, task, trajectory, zn
 
 BACKENDS = ("auto", "mjx", "mujoco")
 # MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
@@ -37,6 +37,10 @@ class RunConfig:
     backend: str = "auto"
     steps: int = 0  # physics steps of the horizon; 0 takes the gait's cycles
     mjx_impl: str = "jax"  # the physics MJX runs, where the backend is MJX
+    # "shared": left and right joints of a kind share one gain set (3 sets, ITAE summed over the
+    # legs); "separate": each joint is tuned apart on its own ITAE (6 sets), for a patient with
+    # one weaker side.
+    sides: str = "shared"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,12 +94,20 @@ def _section(name: str, cls, table) -> object:
 
 def validate(config: Config) -> Config:
     """Reject values that would make the run meaningless; returns config unchanged."""
+    unsupported_subject = anthropometry.unsupported(config.subject)
+    per_kind = {
+        k: getattr(config.zn, k) for k in ("pose", "kp_start", "kp_step", "hold_kp", "hold_kd")
+    }
     checks = [
         (config.swarm.particles >= 1, "swarm.particles must be at least 1"),
         (config.swarm.iterations >= 1, "swarm.iterations must be at least 1"),
         (config.swarm.method in ("apso", "pso"), "swarm.method must be 'apso' or 'pso'"),
         (config.run.mode in swarm.MODES, f"run.mode must be one of {', '.join(swarm.MODES)}"),
         (config.run.backend in BACKENDS, f"run.backend must be one of {', '.join(BACKENDS)}"),
+        (
+            config.run.sides in gainset.SIDES,
+            f"run.sides must be one of {', '.join(gainset.SIDES)}",
+        ),
         (config.run.steps >= 0, "run.steps must be 0 (whole gait) or more"),
         (
             config.run.mjx_impl in MJX_IMPLS,
@@ -105,6 +117,7 @@ def validate(config: Config) -> Config:
             config.subject.height > 0 and config.subject.mass > 0,
             "subject.height and subject.mass must be positive",
         ),
+        (unsupported_subject is None, unsupported_subject),
         (
             config.gait.period > 0 and config.gait.cycles > 0,
             "gait.period and gait.cycles must be positive",
@@ -115,8 +128,20 @@ def validate(config: Config) -> Config:
         (config.swarm.bound_scale >= 1, "swarm.bound_scale must be at least 1 (Z-N in bounds)"),
         (0 <= config.swarm.init_spread <= 1, "swarm.init_spread must be within [0, 1]"),
         (config.zn.step > 0, "zn.step must be positive"),
+        (0 < config.zn.pose_fraction < 1, "zn.pose_fraction must be within (0, 1)"),
+        (config.zn.rung > 0, "zn.rung must be positive"),
+        (config.zn.periods > 0, "zn.periods must be positive"),
+        (config.zn.hold_frequency > 0, "zn.hold_frequency must be positive"),
+        (config.zn.hold_damping_ratio >= 0, "zn.hold_damping_ratio must not be negative"),
+        *(
+            (
+                len(values) in (0, 3),
+                f"zn.{key} must be empty (derived) or three values: hip, knee, ankle",
+            )
+            for key, values in per_kind.items()
+        ),
         (
-            min(config.zn.kp_start) > 0 and min(config.zn.kp_step) > 0,
+            min(config.zn.kp_start + config.zn.kp_step, default=1) > 0,
             "zn.kp_start and zn.kp_step must be positive",
         ),
         (config.zn.candidates >= 2, "zn.candidates must be at least 2"),
@@ -125,11 +150,11 @@ def validate(config: Config) -> Config:
             "zn.max_rungs must be at least zn.candidates",
         ),
         (0 < config.zn.precision < 1, "zn.precision must be within (0, 1)"),
-        (config.zn.duration > 0, "zn.duration must be positive"),
+        (config.zn.duration >= 0, "zn.duration must be 0 (derived) or positive"),
         (0 <= config.zn.settle < 1, "zn.settle must be within [0, 1)"),
         (0 < config.zn.decay_ratio <= 1, "zn.decay_ratio must be within (0, 1]"),
         (
-            min(config.zn.hold_kp) >= 0 and min(config.zn.hold_kd) >= 0,
+            min(config.zn.hold_kp + config.zn.hold_kd, default=0) >= 0,
             "zn.hold_kp and zn.hold_kd must not be negative",
         ),
     ]
@@ -191,7 +216,7 @@ def to_dict(config: Config) -> dict:
 def override(config: Config, **changes) -> Config:
     """Command-line overrides: `override(c, particles=8)`; None leaves a field as it is."""
     swarm_keys = {"particles", "iterations", "method"}
-    run_keys = {"seed", "backend", "mode", "steps", "mjx_impl"}
+    run_keys = {"seed", "backend", "mode", "steps", "mjx_impl", "sides"}
     sw = {k: v for k, v in changes.items() if k in swarm_keys and v is not None}
     rn = {k: v for k, v in changes.items() if k in run_keys and v is not None}
     unknown = set(changes) - swarm_keys - run_keys
