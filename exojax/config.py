@@ -1,9 +1,11 @@
 """A run's configuration: frozen dataclasses of scalars, read from TOML and checked strictly.
 
 An experiment file (`experiments/*.toml`) has one table per part, each optional:
-`[run]` (mode, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[swarm]`, `[zn]`; its
-keys are the fields of the matching dataclass. Anything unknown or mistyped is a `ConfigError`
-with one line naming the key, never a silent default.
+`[run]` (mode, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[swarm]`, `[zn]`,
+`[exo]` (the built-in exoskeleton's masses), `[model]` (a user's own MJCF and its role mapping,
+`[model.joints]` and `[model.actuators]`); its keys are the fields of the matching dataclass.
+Anything unknown or mistyped is a `ConfigError` with one line naming the key, never a silent
+default. Files a config names are relative to its folder (`load` resolves them).
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import pathlib
 import tomllib
 import typing
 
-from exojax import anthropometry, model, swarm, task, trajectory, zn
+from exojax import JOINT_NAMES, anthropometry, model, swarm, task, trajectory, user_model, zn
+from exojax.model import ExoFrame, ModelSource
 
 BACKENDS = ("auto", "mjx", "mujoco")
 # MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
@@ -47,6 +50,8 @@ class Config:
     control: task.ControlConfig = task.ControlConfig()
     swarm: swarm.SwarmConfig = swarm.SwarmConfig()
     zn: zn.ZNConfig = zn.ZNConfig()
+    exo: ExoFrame = ExoFrame()
+    model: ModelSource = ModelSource()
 
 
 def require_mjx_impl(impl: str) -> None:
@@ -86,6 +91,73 @@ def _section(name: str, cls, table) -> object:
         raise ConfigError(f"unknown key {name}.{unknown[0]} (known: {', '.join(hints)})")
     values = {k: _check_value(f"{name}.{k}", v, hints[k]) for k, v in table.items()}
     return cls(**values)
+
+
+def _role_table(where: str, table) -> tuple[tuple[str, str], ...]:
+    """`[model.joints]` or `[model.actuators]`: role -> name, as pairs in role order."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"[{where}] must be a table of role = name")
+    unknown = sorted(set(table) - set(JOINT_NAMES))
+    if unknown:
+        raise ConfigError(f"unknown key {where}.{unknown[0]} (roles: {', '.join(JOINT_NAMES)})")
+    for role, name in table.items():
+        if not isinstance(name, str) or not name:
+            raise ConfigError(f"{where}.{role} must be a name (a non-empty string), got {name!r}")
+    return tuple((role, table[role]) for role in JOINT_NAMES if role in table)
+
+
+def _model_section(table) -> ModelSource:
+    if not isinstance(table, dict):
+        raise ConfigError("[model] must be a table")
+    known = [f.name for f in dataclasses.fields(ModelSource)]
+    unknown = sorted(set(table) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown key model.{unknown[0]} (known: {', '.join(known)})")
+    file = _check_value("model.file", table.get("file", ""), str)
+    roles = {k: _role_table(f"model.{k}", table[k]) for k in ("joints", "actuators") if k in table}
+    return ModelSource(file=file, **roles)
+
+
+def _exo_checks(exo: ExoFrame) -> list[tuple[bool, str]]:
+    masses = [f.name for f in dataclasses.fields(ExoFrame) if f.name.endswith("_mass")]
+    links = (
+        ("waist_mass",),
+        ("femur_bar_mass", "knee_motor_mass"),
+        ("tibia_bar_mass", "ankle_motor_mass"),
+        ("foot_plate_mass",),
+    )
+    return [
+        *((getattr(exo, m) >= 0, f"exo.{m} must not be negative") for m in masses),
+        *(
+            (sum(getattr(exo, m) for m in link) > 0, f"exo.{' + exo.'.join(link)} must be positive")
+            for link in links
+        ),
+        (0 < exo.heel_fraction < 1, "exo.heel_fraction must be within (0, 1)"),
+        (exo.contact_radius > 0, "exo.contact_radius must be positive"),
+        (exo.support_drop >= 0, "exo.support_drop must not be negative"),
+        (exo.support_stiffness > 0, "exo.support_stiffness must be positive"),
+    ]
+
+
+def _model_checks(config: Config) -> list[tuple[bool, str]]:
+    own = config.model.file != ""
+    # A user's file is used as written: scaling it silently by neither would mislead.
+    return [
+        (
+            own or not (config.model.joints or config.model.actuators),
+            "model.joints and model.actuators map a model.file's names: set model.file",
+        ),
+        (
+            not own or config.exo == ExoFrame(),
+            f"[exo] sets the built-in exoskeleton's masses, not model.file {config.model.file}'s"
+            ": remove one of them",
+        ),
+        (
+            not own or subject_is_default(config),
+            f"[subject] scales the built-in model, not model.file {config.model.file} (used as "
+            "written): remove one of them",
+        ),
+    ]
 
 
 def validate(config: Config) -> Config:
@@ -132,6 +204,8 @@ def validate(config: Config) -> Config:
             min(config.zn.hold_kp) >= 0 and min(config.zn.hold_kd) >= 0,
             "zn.hold_kp and zn.hold_kd must not be negative",
         ),
+        *_exo_checks(config.exo),
+        *_model_checks(config),
     ]
     for ok, message in checks:
         if not ok:
@@ -144,8 +218,21 @@ def from_dict(raw: dict) -> Config:
     unknown = sorted(set(raw) - set(hints))
     if unknown:
         raise ConfigError(f"unknown table [{unknown[0]}] (known: {', '.join(hints)})")
-    parts = {name: _section(name, hints[name], table) for name, table in raw.items()}
+    parts = {
+        name: _model_section(table) if name == "model" else _section(name, hints[name], table)
+        for name, table in raw.items()
+    }
     return validate(Config(**parts))
+
+
+def resolve_files(config: Config, folder: str | pathlib.Path) -> Config:
+    """The config with every file it names made absolute, relative ones taken from `folder`."""
+    if not config.model.file:
+        return config
+    file = pathlib.Path(folder) / pathlib.Path(config.model.file).expanduser()
+    return dataclasses.replace(
+        config, model=dataclasses.replace(config.model, file=str(file.resolve()))
+    )
 
 
 def load(path: str | pathlib.Path) -> Config:
@@ -162,12 +249,19 @@ def load(path: str | pathlib.Path) -> Config:
         raise ConfigError(f"malformed config {path}: {err}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"malformed config {path}: not a table of tables")
-    return from_dict(raw)
+    return resolve_files(from_dict(raw), path.parent)
 
 
 def to_dict(config: Config) -> dict:
     """The resolved configuration, every field spelled out (written beside a run's checkpoints)."""
-    return dataclasses.asdict(config)
+    out = dataclasses.asdict(config)
+    # As written in a TOML file: role = name tables, which from_dict reads back.
+    out["model"] = {
+        "file": config.model.file,
+        "joints": dict(config.model.joints),
+        "actuators": dict(config.model.actuators),
+    }
+    return out
 
 
 def override(config: Config, **changes) -> Config:
@@ -191,8 +285,22 @@ def subject_is_default(config: Config) -> bool:
     return config.subject == anthropometry.Subject()
 
 
+def build_model(config: Config):
+    """The configuration's model: the user's file (checked) or the built-in one for its subject
+    and exoskeleton (the file itself where both are the defaults)."""
+    if config.model.file:
+        return user_model.load_source(config.model)
+    if subject_is_default(config) and config.exo == ExoFrame():
+        return model.load_model()
+    return model.load_model(config.subject, config.exo)
+
+
 def build_task(config: Config) -> task.Task:
-    """The tracking task a configuration describes (model for its subject, its gait, horizon)."""
-    mj_model = model.load_model(None if subject_is_default(config) else config.subject)
+    """The tracking task a configuration describes (its model, its gait, horizon)."""
     steps = config.run.steps or None
-    return task.make_task(mj_model, config.gait, config.control, steps)
+    try:
+        return task.make_task(build_model(config), config.gait, config.control, steps)
+    except model.ModelError as err:
+        if not config.model.file or str(err).startswith(config.model.file):
+            raise
+        raise model.ModelError(f"{config.model.file}: {err}") from None

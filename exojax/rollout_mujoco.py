@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax import metrics, pid
+from exojax import JOINT_NAMES, metrics, pid
 from exojax.task import Task
 
 
@@ -101,11 +101,13 @@ def traces(task: Task, gains: np.ndarray) -> dict:
 def ankle_point_error(task: Task, q: np.ndarray, qpos_trunk: np.ndarray | None = None):
     """Distance (m) of each ankle from where the reference pose puts it, for joint traces q (T, 6).
 
-    The trunk is held at qpos0 for both poses: the figure isolates the joints' tracking.
+    The ankle is its joint's anchor (`xanchor`), so the figure needs no named site and holds for
+    any model. The trunk is held at qpos0 for both poses: the figure isolates the joints'
+    tracking.
     """
     m = task.mj_model
     d = mujoco.MjData(m)
-    sites = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"ankle_{s}") for s in ("l", "r")]
+    ankles = task.adr.joint[[JOINT_NAMES.index("ankle_l"), JOINT_NAMES.index("ankle_r")]]
     out = np.zeros((len(q), 2))
     for k in range(len(q)):
         where = []
@@ -113,6 +115,6 @@ def ankle_point_error(task: Task, q: np.ndarray, qpos_trunk: np.ndarray | None =
             d.qpos[:] = task.qpos0
             d.qpos[task.adr.qpos] = pose
             mujoco.mj_kinematics(m, d)
-            where.append(d.site_xpos[sites].copy())
+            where.append(d.xanchor[ankles].copy())
         out[k] = np.linalg.norm(where[0] - where[1], axis=1)
     return out

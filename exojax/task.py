@@ -59,9 +59,30 @@ def make_task(
     control: ControlConfig | None = None,
     steps: int | None = None,
 ) -> Task:
-    """Prepare a tracking task on `mj_model` (its six joints follow the gait reference)."""
+    """Prepare a tracking task on `mj_model` (its six joints follow the gait reference).
+
+    Raises:
+        ModelError: at the reference's first pose a foot starts inside the floor (a model
+            without the built-in support starts where its file puts it, so nothing lifts it).
+    """
     gait = gait or trajectory.default_gait_config()
     adr = model.addresses(mj_model)
     qref = trajectory.reference_table(gait, mj_model.opt.timestep, steps)
     qpos0, qvel0 = model.initial_state(mj_model, qref[0])
+    _check_clear_of_floor(mj_model, adr, qpos0)
     return Task(mj_model, adr, qref, qpos0, qvel0, control or default_control_config())
+
+
+def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: model.Addresses, qpos0) -> None:
+    if not len(adr.floor_pairs):
+        return
+    mj_data = mujoco.MjData(mj_model)
+    mj_data.qpos[:] = qpos0
+    mujoco.mj_kinematics(mj_model, mj_data)
+    dist, geom = model.floor_clearance(mj_model, mj_data, adr)
+    if dist < 0:
+        name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom) or f"#{geom}"
+        raise model.ModelError(
+            f"at the gait's first pose geom {name!r} starts {-dist * 1e3:.1f} mm inside the "
+            "floor: place the model higher in its file"
+        )

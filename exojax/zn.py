@@ -194,6 +194,7 @@ def make_joint_loop(
     held: dict[str, tuple[float, float]] | None = None,
     qpos0: np.ndarray | None = None,
     channels: np.ndarray | None = None,
+    actuators: Sequence[str] | None = None,
 ) -> Simulate:
     """`simulate` for any model whose hinge joints drive actuators of the same names.
 
@@ -212,6 +213,7 @@ def make_joint_loop(
         held: joint name -> (kp, kd) of its holding PD, N m/rad and N m s/rad.
         qpos0: (nq,) initial state; by default the model's qpos0 with `pose` set.
         channels: (c, k) weights of the tested joints' angles in each trace; identity if None.
+        actuators: the tested joints' actuators, if not named like them.
 
     Returns:
         simulate: kps (n,) -> traces (n, c, T), rad, sampled before each physics step; nan
@@ -219,7 +221,9 @@ def make_joint_loop(
     """
     held = held or {}
     joints = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in tested]
-    acts = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in tested]
+    acts = [
+        mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in actuators or tested
+    ]
     hold = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in held]
     if min(joints + acts + hold, default=-1) < 0:
         raise model.ModelError(f"model lacks a joint or actuator among {[*tested, *held]}")
@@ -236,7 +240,7 @@ def make_joint_loop(
     qref = np.array([pose[j] for j in tested])
     qref[0] += config.step
     channels = np.eye(len(tested)) if channels is None else np.asarray(channels, dtype=float)
-    limit = m.actuator_ctrlrange[acts, 1]
+    limit = np.array([model.torque_limit(m, a) for a in acts])
     dt, steps = float(m.opt.timestep), int(round(config.duration / m.opt.timestep))
 
     def simulate(kps: np.ndarray) -> np.ndarray:
@@ -269,16 +273,28 @@ def make_p_loop(mj_model: mujoco.MjModel, kind: str, config: ZNConfig) -> Simula
     """`simulate` for the exoskeleton: the left and right joint of `kind` ("hip", "knee" or
     "ankle") under test, the others held; traces (n, 2, T) are the two joints' symmetric and
     antisymmetric motion, (left + right)/2 and (left - right)/2, each one mode family."""
-    tested = (f"{kind}_l", f"{kind}_r")
-    pose = {j: config.pose[i % 3] for i, j in enumerate(JOINT_NAMES)}
+    # The model's own names of the six roles (a user's model names them its way).
+    adr = model.addresses(mj_model)
+    names = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in adr.joint]
+    motors = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in adr.actuator]
+    roles = [JOINT_NAMES.index(f"{kind}_{side}") for side in ("l", "r")]
+    tested = tuple(names[i] for i in roles)
+    pose = {j: config.pose[i % 3] for i, j in enumerate(names)}
     held = {
         j: (config.hold_kp[i % 3], config.hold_kd[i % 3])
-        for i, j in enumerate(JOINT_NAMES)
+        for i, j in enumerate(names)
         if j not in tested
     }
-    qpos0, _ = model.initial_state(mj_model, np.array([pose[j] for j in JOINT_NAMES]))
+    qpos0, _ = model.initial_state(mj_model, np.array([pose[j] for j in names]))
     return make_joint_loop(
-        mj_model, tested, pose, config, held, qpos0, channels=np.array([[0.5, 0.5], [0.5, -0.5]])
+        mj_model,
+        tested,
+        pose,
+        config,
+        held,
+        qpos0,
+        channels=np.array([[0.5, 0.5], [0.5, -0.5]]),
+        actuators=[motors[i] for i in roles],
     )
 
 
