@@ -333,12 +333,13 @@ def _check_torque_motor(mj_model: mujoco.MjModel, role: str, a: int) -> None:
     ]
     if problems:
         raise ModelError(
-            f"actuator {name!r} (role {role}) is not a torque motor: it has {', '.join(problems)} "
+            f"actuator {name!r} (model.actuators.{role}) is not a torque motor: it has "
+            f"{', '.join(problems)} "
             "(exojax writes the joint torque to ctrl: gear 1, gain 1, no bias)"
         )
 
 
-def torque_limit(mj_model: mujoco.MjModel, a: int) -> float:
+def torque_limit(mj_model: mujoco.MjModel, a: int, role: str | None = None) -> float:
     """Actuator a's torque limit, N m: the tightest of its ctrlrange and forcerange and its
     joint's actuatorfrcrange, each where limited. The PID saturates at +-limit.
 
@@ -346,6 +347,7 @@ def torque_limit(mj_model: mujoco.MjModel, a: int) -> float:
         ModelError: none of them is limited, or the tightest range is not symmetric.
     """
     name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    actuator = f"actuator {name!r}" + (f" (model.actuators.{role})" if role else "")
     j = mj_model.actuator_trnid[a, 0]
     ranges = [
         r
@@ -357,13 +359,11 @@ def torque_limit(mj_model: mujoco.MjModel, a: int) -> float:
         if limited
     ]
     if not ranges:
-        raise ModelError(
-            f"actuator {name!r} has no torque limit: give it a ctrlrange (or forcerange)"
-        )
+        raise ModelError(f"{actuator} has no torque limit: give it a ctrlrange (or forcerange)")
     low, high = max(r[0] for r in ranges), min(r[1] for r in ranges)
     if not -low == high > 0:
         raise ModelError(
-            f"actuator {name!r}: its torque range ({low:g}, {high:g}) is not symmetric about 0 "
+            f"{actuator}: its torque range ({low:g}, {high:g}) is not symmetric about 0 "
             "(the PID saturates at +-limit)"
         )
     return float(high)
@@ -424,7 +424,7 @@ def addresses(mj_model: mujoco.MjModel, roles: ModelSource | None = None) -> Add
         _check_torque_motor(mj_model, role, a)
         joint.append(j)
         act.append(a)
-        limit.append(torque_limit(mj_model, a))
+        limit.append(torque_limit(mj_model, a, role))
     joint = np.array(joint)
     z = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, "trunk_z")
     pairs = _floor_pairs(mj_model)

@@ -11,12 +11,17 @@ ends in one `model.ModelError` line that names the file and the key at fault:
   or has no symmetric torque limit (`model.addresses`);
 - a free-floating trunk falls: a free joint on the root body that carries the legs, and that
   body dropping more than `FALL_M` in `DROP_S` of passive simulation from the file's initial
-  pose (no torque, contacts on). A weld to the world, a harness, a tendon, anything that holds
-  it passes; the test asks what the physics does rather than guessing from the structure.
+  pose, with no torque and with contacts off. A weld or connect to the world, a tendon, a
+  spring: anything that holds the trunk passes, and the test asks the physics rather than
+  guessing from the structure. Contacts are off because a trunk carried by its own feet stands
+  only in balance: on straight legs it can stand still through any short passive test, yet a
+  joint-space PID has no balance to keep it up once the gait lifts a foot. (A support built of
+  contacts, such as a harness geom, is refused too: hold it by an equality or a tendon.)
 """
 
 from __future__ import annotations
 
+import copy
 import pathlib
 
 import mujoco
@@ -84,8 +89,8 @@ def root_bodies(mj_model: mujoco.MjModel, adr: model.Addresses) -> list[int]:
 def falling_trunk(mj_model: mujoco.MjModel, adr: model.Addresses) -> str | None:
     """Why the model's free-floating trunk will fall, or None where nothing floats or it is held.
 
-    A root body with a free joint is simulated for `DROP_S` from qpos0 with every ctrl at 0;
-    it falls if its origin drops more than `FALL_M`, or the simulation fails.
+    A root body with a free joint is simulated for `DROP_S` from qpos0 with every ctrl at 0
+    and contacts off; it falls if its origin drops more than `FALL_M`, or the simulation fails.
     """
     free = [
         b
@@ -95,6 +100,8 @@ def falling_trunk(mj_model: mujoco.MjModel, adr: model.Addresses) -> str | None:
     ]
     if not free:
         return None
+    mj_model = copy.copy(mj_model)
+    mj_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     mj_data = mujoco.MjData(mj_model)
     mujoco.mj_forward(mj_model, mj_data)
     start = mj_data.xpos[free, 2].copy()
@@ -110,6 +117,6 @@ def falling_trunk(mj_model: mujoco.MjModel, adr: model.Addresses) -> str | None:
     name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_BODY, free[i])
     fell = f"falls {drop[i]:.2f} m" if np.isfinite(drop[i]) else "blows up"
     return (
-        f"the trunk {name!r} floats on a free joint and {fell} in {DROP_S:g} s with no torque: "
-        "hold it (a weld to the world, a support) or mount it without a free joint"
+        f"the trunk {name!r} floats on a free joint and {fell} in {DROP_S:g} s with no torque "
+        "and no floor: hold it (a weld or connect to the world) or mount it without a free joint"
     )

@@ -6,11 +6,14 @@ Known answers come from Winter's Table 4.1 and Fig. 4.1 (the rounded figures), t
 again rather than read from exojax.anthropometry.
 """
 
+import re
+
 import mujoco
 import numpy as np
 import pytest
 
-from exojax import JOINT_NAMES, model, task, trajectory
+from exojax import JOINT_NAMES, model, rollout_mujoco, task, trajectory
+from exojax import config as cfg
 from exojax.anthropometry import Subject
 
 HEIGHT, MASS = 1.755, 74.2  # the paper's subject
@@ -252,9 +255,7 @@ def _without(spec_edit):
         pytest.param(
             lambda s: (s.delete(s.actuator("knee_r")), s.delete(s.joint("knee_r"))), id="no_knee_r"
         ),
-        pytest.param(
-            lambda s: setattr(s.actuator("ankle_l"), "name", "ankle_left"), id="no_ankle_l_actuator"
-        ),
+        pytest.param(lambda s: s.delete(s.actuator("ankle_l")), id="no_ankle_l_actuator"),
         pytest.param(
             lambda s: setattr(s.joint("hip_r"), "type", mujoco.mjtJoint.mjJNT_SLIDE),
             id="hip_r_not_hinge",
@@ -294,3 +295,97 @@ def test_initial_state_keeps_every_foot_sphere_clear_of_the_floor(mj_model, phas
     rest = mj_model.qpos_spring[z] - weight / mj_model.jnt_stiffness[j]
     if qpos[z] > rest + 1e-12:
         np.testing.assert_allclose(lowest, 1e-3, atol=1e-12)
+
+
+def test_an_actuator_named_otherwise_is_found_as_its_joints_only_one(mj_model):
+    """An actuator not named like its joint is still found when it is the joint's only one."""
+    renamed = _without(lambda s: setattr(s.actuator("ankle_l"), "name", "ankle_left"))
+    adr = model.addresses(renamed)
+    assert renamed.actuator(adr.actuator[2]).name == "ankle_left"
+    np.testing.assert_array_equal(adr.torque_limit, model.addresses(mj_model).torque_limit)
+
+
+def test_addresses_find_the_foot_spheres_from_the_contact_pairs(mj_model):
+    """The floor pairs are the four <pair>s (floor, sphere); no geom is looked up by name."""
+    adr = model.addresses(mj_model)
+    floor = _geom(mj_model, "floor")
+    spheres = [_geom(mj_model, f"{part}_{s}") for s in "lr" for part in ("heel", "toe")]
+    np.testing.assert_array_equal(adr.contact_geoms, sorted(spheres))
+    assert {tuple(p) for p in adr.floor_pairs} == {(floor, g) for g in spheres}
+
+
+def test_ankle_point_is_the_ankle_site(cycle_task):
+    """The ankle point error (from the ankle joints' anchors) equals the ankle sites' distance."""
+    m, adr = cycle_task.mj_model, cycle_task.adr
+    rng = np.random.default_rng(0)
+    q = cycle_task.qref[:5] + rng.normal(0.0, 0.1, (5, 6))
+    error = rollout_mujoco.ankle_point_error(cycle_task, q)
+    sites = [_id(m, mujoco.mjtObj.mjOBJ_SITE, f"ankle_{s}") for s in "lr"]
+    d = mujoco.MjData(m)
+    expected = np.zeros((5, 2))
+    for k in range(5):
+        where = []
+        for pose in (q[k], cycle_task.qref[k]):
+            d.qpos[:] = cycle_task.qpos0
+            d.qpos[adr.qpos] = pose
+            mujoco.mj_kinematics(m, d)
+            where.append(d.site_xpos[sites].copy())
+        expected[k] = np.linalg.norm(where[0] - where[1], axis=1)
+    np.testing.assert_allclose(error, expected, rtol=1e-12, atol=1e-15)
+    assert error.min() > 1e-3  # the perturbation moved every ankle: the comparison has teeth
+
+
+def test_exo_section_sets_the_frame_masses():
+    """[exo] masses reach the built-in model: femur 2.0 + 1.0 kg, its COM and the support spring."""
+    config = cfg.from_dict({"exo": {"femur_bar_mass": 2.0, "knee_motor_mass": 1.0}})
+    built = cfg.build_model(config)
+    default = cfg.build_model(cfg.default_config())
+    thigh = -built.body_pos[_body(built, "exo_tibia_l"), 2]
+    for side in "lr":
+        b = _body(built, f"exo_femur_{side}")
+        assert built.body_mass[b] == pytest.approx(3.0)
+        # Bar and tip mass: COM (2.0 L/2 + 1.0 L) / 3.0 below the hip.
+        assert -built.body_ipos[b, 2] == pytest.approx((2.0 * thigh / 2 + 1.0 * thigh) / 3.0)
+    waist = _body(built, "waist")
+    np.testing.assert_allclose(
+        built.body_subtreemass[waist], default.body_subtreemass[waist] + 2 * (3.0 - 2.5), rtol=1e-6
+    )
+    z = _id(built, mujoco.mjtObj.mjOBJ_JOINT, "trunk_z")
+    np.testing.assert_allclose(
+        built.qpos_spring[built.jnt_qposadr[z]],
+        built.body_subtreemass[waist] * 9.81 / 1e4,
+        rtol=1e-12,
+    )
+    heavier = cfg.build_model(cfg.from_dict({"exo": {"waist_mass": 9.0}}))
+    np.testing.assert_allclose(
+        heavier.body_subtreemass[waist], default.body_subtreemass[waist] + 2.0, rtol=1e-6
+    )
+
+
+def test_default_exo_section_is_the_file(mj_model):
+    """The default [exo] is ExoFrame's defaults, and build_spec with it compiles to the file."""
+    assert cfg.default_config().exo == model.ExoFrame()
+    built = model.build_spec(exo=cfg.default_config().exo).compile()
+    for field in ("body_mass", "body_ipos", "body_inertia", "qpos_spring", "geom_size"):
+        np.testing.assert_allclose(
+            getattr(built, field), getattr(mj_model, field), rtol=XML_RTOL, atol=1e-6
+        )
+
+
+@pytest.mark.parametrize(
+    ("exo", "message"),
+    [
+        ({"femur_bar_mass": -1.0}, "exo.femur_bar_mass must not be negative"),
+        (
+            {"tibia_bar_mass": 0.0, "ankle_motor_mass": 0.0},
+            "exo.tibia_bar_mass + exo.ankle_motor_mass must be positive",
+        ),
+        ({"heel_fraction": 1.0}, "exo.heel_fraction must be within (0, 1)"),
+        ({"support_stiffness": 0.0}, "exo.support_stiffness must be positive"),
+        ({"waist": 7.0}, "unknown key exo.waist"),
+    ],
+)
+def test_bad_exo_section_is_one_line(exo, message):
+    """A mass below zero, a massless link or an unknown [exo] key is a one-line ConfigError."""
+    with pytest.raises(cfg.ConfigError, match=re.escape(message)):
+        cfg.from_dict({"exo": exo})
