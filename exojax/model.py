@@ -262,6 +262,11 @@ class Addresses:
     floor_pairs: np.ndarray  # (m, 2) (floor geom, moving geom): every pair that can collide
 
 
+def name_of(mj_model: mujoco.MjModel, kind: mujoco.mjtObj, i: int) -> str:
+    """An element's name for a message; an unnamed one by its id."""
+    return mujoco.mj_id2name(mj_model, kind, int(i)) or f"#{int(i)}"
+
+
 def _joint_type(mj_model: mujoco.MjModel, j: int) -> str:
     return mujoco.mjtJoint(mj_model.jnt_type[j]).name.removeprefix("mjJNT_").lower()
 
@@ -279,7 +284,7 @@ def _actuator_of(mj_model: mujoco.MjModel, role: str, j: int, asked: str | None)
     like the joint, else the joint's only actuator."""
     key, joint = (
         f"model.actuators.{role}",
-        mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j),
+        name_of(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j),
     )
     if asked is not None:
         a = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, asked)
@@ -301,9 +306,7 @@ def _actuator_of(mj_model: mujoco.MjModel, role: str, j: int, asked: str | None)
         return on_joint[0]
     if not on_joint:
         raise ModelError(f"model.joints.{role} = {joint!r}: no actuator drives that joint")
-    names = ", ".join(
-        mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in on_joint
-    )
+    names = ", ".join(name_of(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in on_joint)
     raise ModelError(
         f"model.joints.{role} = {joint!r} is driven by {len(on_joint)} actuators ({names}): "
         f"name one in {key}"
@@ -312,7 +315,7 @@ def _actuator_of(mj_model: mujoco.MjModel, role: str, j: int, asked: str | None)
 
 def _check_torque_motor(mj_model: mujoco.MjModel, role: str, a: int) -> None:
     """The PID's command is a joint torque written to ctrl: the actuator must pass it through."""
-    name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    name = name_of(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
     lags = (mujoco.mjtDyn.mjDYN_NONE, mujoco.mjtDyn.mjDYN_FILTER, mujoco.mjtDyn.mjDYN_FILTEREXACT)
     problems = [
         what
@@ -346,7 +349,7 @@ def torque_limit(mj_model: mujoco.MjModel, a: int, role: str | None = None) -> f
     Raises:
         ModelError: none of them is limited, or the tightest range is not symmetric.
     """
-    name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+    name = name_of(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
     actuator = f"actuator {name!r}" + (f" (model.actuators.{role})" if role else "")
     j = mj_model.actuator_trnid[a, 0]
     ranges = [

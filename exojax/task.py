@@ -81,7 +81,7 @@ def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: model.Addresses, qpos0)
     mujoco.mj_kinematics(mj_model, mj_data)
     dist, geom = model.floor_clearance(mj_model, mj_data, adr)
     if dist < 0:
-        name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom) or f"#{geom}"
+        name = model.name_of(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom)
         raise model.ModelError(
             f"at the gait's first pose geom {name!r} starts {-dist * 1e3:.1f} mm inside the "
             "floor: place the model higher in its file"

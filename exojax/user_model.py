@@ -114,7 +114,7 @@ def falling_trunk(mj_model: mujoco.MjModel, adr: model.Addresses) -> str | None:
     if np.all(np.isfinite(drop)) and drop.max() <= FALL_M:
         return None
     i = int(np.nanargmax(np.where(np.isfinite(drop), drop, np.inf)))
-    name = mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_BODY, free[i])
+    name = model.name_of(mj_model, mujoco.mjtObj.mjOBJ_BODY, free[i])
     fell = f"falls {drop[i]:.2f} m" if np.isfinite(drop[i]) else "blows up"
     return (
         f"the trunk {name!r} floats on a free joint and {fell} in {DROP_S:g} s with no torque "

@@ -194,7 +194,7 @@ def make_joint_loop(
     held: dict[str, tuple[float, float]] | None = None,
     qpos0: np.ndarray | None = None,
     channels: np.ndarray | None = None,
-    actuators: Sequence[str] | None = None,
+    actuators: Sequence[int] | None = None,
 ) -> Simulate:
     """`simulate` for any model whose hinge joints drive actuators of the same names.
 
@@ -213,7 +213,7 @@ def make_joint_loop(
         held: joint name -> (kp, kd) of its holding PD, N m/rad and N m s/rad.
         qpos0: (nq,) initial state; by default the model's qpos0 with `pose` set.
         channels: (c, k) weights of the tested joints' angles in each trace; identity if None.
-        actuators: the tested joints' actuators, if not named like them.
+        actuators: ids of the tested joints' actuators; by default those named like them.
 
     Returns:
         simulate: kps (n,) -> traces (n, c, T), rad, sampled before each physics step; nan
@@ -221,9 +221,11 @@ def make_joint_loop(
     """
     held = held or {}
     joints = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in tested]
-    acts = [
-        mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in actuators or tested
-    ]
+    acts = (
+        [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, j) for j in tested]
+        if actuators is None
+        else [int(a) for a in actuators]
+    )
     hold = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in held]
     if min(joints + acts + hold, default=-1) < 0:
         raise model.ModelError(f"model lacks a joint or actuator among {[*tested, *held]}")
@@ -276,7 +278,6 @@ def make_p_loop(mj_model: mujoco.MjModel, kind: str, config: ZNConfig) -> Simula
     # The model's own names of the six roles (a user's model names them its way).
     adr = model.addresses(mj_model)
     names = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in adr.joint]
-    motors = [mujoco.mj_id2name(mj_model, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in adr.actuator]
     roles = [JOINT_NAMES.index(f"{kind}_{side}") for side in ("l", "r")]
     tested = tuple(names[i] for i in roles)
     pose = {j: config.pose[i % 3] for i, j in enumerate(names)}
@@ -294,7 +295,7 @@ def make_p_loop(mj_model: mujoco.MjModel, kind: str, config: ZNConfig) -> Simula
         held,
         qpos0,
         channels=np.array([[0.5, 0.5], [0.5, -0.5]]),
-        actuators=[motors[i] for i in roles],
+        actuators=adr.actuator[roles],
     )
 
 

@@ -2,8 +2,8 @@
 
 `tests/models/hanging_legs.xml` differs from the built-in model in names and build: a fixed-base
 pair of legs hanging from a frame, actuators named otherwise (the left ones mapped, the right
-ones their joints' only actuators, limited by forcerange). Each bad input is a variant of it,
-written to tmp_path, and must fail in one line naming the file and the key.
+ones their joints' only actuators, one unnamed, limited by forcerange). Each bad input is a
+variant of it, written to tmp_path, and must fail in one line naming the file and the key.
 """
 
 import dataclasses
@@ -22,7 +22,7 @@ MODELS = pathlib.Path(__file__).resolve().parent / "models"
 LEGS_XML = MODELS / "hanging_legs.xml"
 LEGS_TOML = MODELS / "hanging_legs.toml"
 JOINTS = ("LHipFlex", "LKneeFlex", "LAnkleDF", "RHipFlex", "RKneeFlex", "RAnkleDF")
-ACTUATORS = ("act_hip_left", "act_knee_left", "act_ankle_left", "motor_r1", "motor_r2", "motor_r3")
+ACTUATORS = ("act_hip_left", "act_knee_left", "act_ankle_left", "motor_r1", "", "motor_r3")
 LIMITS = (120.0, 90.0, 50.0, 120.0, 90.0, 50.0)
 
 
@@ -188,7 +188,7 @@ def test_joint_without_an_actuator_is_refused(tmp_path):
     """An unmapped role whose joint no actuator drives is refused."""
     path = _variant(
         tmp_path,
-        '<general name="motor_r2" class="drive" joint="RKneeFlex" forcerange="-90 90"/>',
+        '<general class="drive" joint="RKneeFlex" forcerange="-90 90"/>',
         "",
     )
     _refused(_source(path), "model.joints.knee_r = 'RKneeFlex': no actuator drives that joint")

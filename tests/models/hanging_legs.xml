@@ -1,9 +1,10 @@
-<!-- A user's exoskeleton for tests/test_model.py, unlike the built-in one in names and build:
-     a fixed-base pair of legs hanging from a support frame (no trunk joints), its own joint and
-     actuator names (left actuators mapped by name, right ones found as their joint's only
-     actuator), other masses, the right side limited by forcerange instead of ctrlrange, and
-     capsule feet that hang 0.25 m above the floor. Sign convention as exojax's: hip and knee
-     flexion and ankle dorsiflexion positive, zero is a straight leg with a flat foot. -->
+<!-- A user's exoskeleton for tests/test_user_model.py, unlike the built-in one in names and
+     build: a fixed-base pair of legs hanging from a support frame (no trunk joints), its own
+     joint and actuator names (the left actuators mapped by name, the right ones found as their
+     joints' only actuators, the right knee's unnamed), other masses, the right side limited by
+     forcerange instead of ctrlrange, and capsule feet that hang 0.25 m above the floor. Sign
+     convention as exojax's: hip and knee flexion and ankle dorsiflexion positive, zero is a
+     straight leg with a flat foot. -->
 <mujoco model="hanging_legs">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" solver="Newton" iterations="8"
@@ -62,7 +63,7 @@
     <general name="act_knee_left" class="drive" joint="LKneeFlex" ctrlrange="-90 90"/>
     <general name="act_ankle_left" class="drive" joint="LAnkleDF" ctrlrange="-50 50"/>
     <general name="motor_r1" class="drive" joint="RHipFlex" forcerange="-120 120"/>
-    <general name="motor_r2" class="drive" joint="RKneeFlex" forcerange="-90 90"/>
+    <general class="drive" joint="RKneeFlex" forcerange="-90 90"/>
     <general name="motor_r3" class="drive" joint="RAnkleDF" forcerange="-50 50"/>
   </actuator>
 </mujoco>
