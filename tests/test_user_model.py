@@ -146,6 +146,23 @@ def test_file_that_does_not_parse_is_refused(tmp_path):
     _refused(_source(path), "model.file does not parse", "XML")
 
 
+def test_file_that_does_not_compile_is_refused(tmp_path):
+    """MJCF that parses but does not compile (a massless moving body) is one line."""
+    path = _variant(
+        tmp_path,
+        '<joint name="LAnkleDF" class="anklej"/>\n            <inertial mass="1.1"',
+        '<joint name="LAnkleDF" class="anklej"/>\n            <inertial mass="0"',
+    )
+    path.write_text(
+        path.read_text().replace(
+            'mass="0" pos="0.05 0 -0.04" diaginertia="0.001 0.006 0.006"',
+            'mass="0" pos="0.05 0 -0.04" diaginertia="0 0 0"',
+            1,
+        )
+    )
+    _refused(_source(path), "model.file does not compile", "mass and inertia of moving bodies")
+
+
 def test_missing_role_is_refused():
     """A mapping that leaves out a role names it."""
     joints = tuple(p for p in cfg.load(LEGS_TOML).model.joints if p[0] != "ankle_r")
