@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax import GAIN_NAMES, JOINT_KINDS, model, pid
+from exojax import GAIN_NAMES, JOINT_KINDS, gainset, model, pid
 
 Simulate = Callable[[np.ndarray], np.ndarray]
 
@@ -514,4 +514,4 @@ def run_zn(
 
 def zn_array(result: dict) -> np.ndarray:
     """run_zn's result as gains (3, 3): hip, knee, ankle x Kp, Ki, Kd."""
-    return np.array([[result[kind][g] for g in GAIN_NAMES] for kind in JOINT_KINDS])
+    return gainset.from_table(result, where="zn").values
