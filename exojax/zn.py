@@ -272,7 +272,7 @@ def loop_model(mj_model: mujoco.MjModel, rig: Rig) -> mujoco.MjModel:
 def make_joint_loop(mj_model: mujoco.MjModel, rig: Rig, step: float, duration: float) -> Simulate:
     """`simulate` for a rig on any model whose tested hinge joints each drive an actuator.
 
-    The tested joints run the real PID law with gains (kp, 0, 0), saturated at the ctrlrange,
+    The tested joints run the real PID law with gains (kp, 0, 0), saturated at the torque limit,
     on `loop_model`; the reference of the first steps by `step` from its start and the others
     stay at theirs, so that every mode of the group is excited (stepping a left and right joint
     alike would leave their antisymmetric mode at rest).
@@ -292,7 +292,7 @@ def make_joint_loop(mj_model: mujoco.MjModel, rig: Rig, step: float, duration: f
     qadr = m.jnt_qposadr[tested]
     qref = qpos0[qadr].copy()
     qref[0] += step
-    limit = m.actuator_ctrlrange[acts, 1]
+    limit = np.array([model.torque_limit(m, a) for a in acts])
     dt, steps = float(m.opt.timestep), int(round(duration / m.opt.timestep))
 
     def simulate(kps: np.ndarray) -> np.ndarray:
