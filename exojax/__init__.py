@@ -8,10 +8,8 @@ For notebooks (see `exojax.api`)::
     result = exojax.tune("experiments/quick.toml")
     metrics = exojax.evaluate(result, "experiments/quick.toml")
 
-`import exojax` stays light: jax and MuJoCo load only when a tune or an evaluation runs.
-`exojax.tune` and `exojax.evaluate` are the driver's and the evaluation's modules, made callable
-(`exojax.tune(config, out=None)` is `exojax.api.tune`), so that `from exojax import tune` still
-names the module that `tune.run` lives in.
+`import exojax` stays light: jax and MuJoCo load only when a tune or an evaluation runs. The
+driver and the evaluation themselves are the modules `exojax.tuning` and `exojax.evaluation`.
 """
 
 import importlib
@@ -24,8 +22,8 @@ GAIN_NAMES = ("kp", "ki", "kd")
 
 # Names a notebook reaches from the package, and the module each is imported from on first use.
 _LAZY = {
-    "tune": "exojax.tune",
-    "evaluate": "exojax.evaluate",
+    "tune": "exojax.api",
+    "evaluate": "exojax.api",
     "Result": "exojax.api",
     "Metrics": "exojax.api",
     "GainSet": "exojax.gainset",
@@ -35,8 +33,7 @@ _LAZY = {
 def __getattr__(name: str):
     if name not in _LAZY:
         raise AttributeError(f"module 'exojax' has no attribute {name!r}")
-    module = importlib.import_module(_LAZY[name])
-    return module if module.__name__ == f"exojax.{name}" else getattr(module, name)
+    return getattr(importlib.import_module(_LAZY[name]), name)
 
 
 def __dir__():

@@ -6,8 +6,8 @@
     metrics = exojax.evaluate(result, "experiments/quick.toml")
     print(metrics.itae, metrics.diverged)
 
-`exojax.tune` and `exojax.evaluate` are these functions (the modules of those names are callable
-and forward here, see `exojax.__init__`); `python -m exojax tune` and `evaluate` call them too.
+`exojax.tune` and `exojax.evaluate` are these functions; `python -m exojax tune` and `evaluate`
+call them too.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def tune(
     force: bool = False,
     progress: Callable[[int, int, dict, float], None] | None = None,
 ) -> Result:
-    """Tune a configuration: Z-N, then the swarms; `exojax.tune.run` with a notebook's defaults.
+    """Tune a configuration: Z-N, then the swarms; `exojax.tuning.run` with a notebook's defaults.
 
     Args:
         config: a Config, or the path of an experiment TOML or a run's config.json.
@@ -113,14 +113,14 @@ def tune(
     Returns:
         The Result (result.json's content).
     """
-    from exojax import tune as driver  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
+    from exojax import tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
 
     config = load_config(config)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="exojax-tune-") as tmp:
-            return Result(driver.run(config, pathlib.Path(tmp) / "run", progress=progress))
+            return Result(tuning.run(config, pathlib.Path(tmp) / "run", progress=progress))
     out = pathlib.Path(out)
-    return Result(driver.run(config, out, resume=resume, force=force, progress=progress), out)
+    return Result(tuning.run(config, out, resume=resume, force=force, progress=progress), out)
 
 
 def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "mujoco") -> Metrics:
@@ -136,7 +136,7 @@ def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "muj
     Returns:
         The Metrics (metrics.json's content, the gain set and the traces).
     """
-    from exojax import evaluate as evaluation  # noqa: PLC0415
+    from exojax import evaluation  # noqa: PLC0415
 
     gain_set = gainset.coerce(gains)
     report, traces = evaluation.simulate(load_config(config), gain_set, backend)

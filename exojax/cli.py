@@ -126,8 +126,11 @@ def _evaluate_config(args) -> cfg.Config:
 
 
 def evaluate(args) -> int:
-    from exojax import api, gainset  # noqa: PLC0415
-    from exojax import evaluate as evaluation  # noqa: PLC0415
+    from exojax import (  # noqa: PLC0415
+        api,
+        evaluation,  # noqa: PLC0415
+        gainset,
+    )
 
     gain_set = gainset.load(args.gains)
     config = _evaluate_config(args)

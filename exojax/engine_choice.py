@@ -124,7 +124,7 @@ def choose(
     """The engine predicted to finish first on this machine.
 
     Args:
-        table: accelerator name (as `tune.device_name` gives it, e.g. "gpu:NVIDIA H100 80GB
+        table: accelerator name (as `tuning.device_name` gives it, e.g. "gpu:NVIDIA H100 80GB
             HBM3") -> `condense` entry.
         accelerator: the JAX device at hand, or None where JAX sees only the CPU.
         batch, steps, calls: rollouts per call, physics steps per rollout, calls.

@@ -103,16 +103,15 @@ def test_bad_input_is_one_line_errors():
 
 
 def test_import_exojax_stays_light_and_names_both_forms():
-    """`import exojax` loads neither jax nor MuJoCo; `exojax.tune` is callable and `from exojax
-    import tune` is still the driver module with `run`."""
+    """`import exojax` loads neither jax nor MuJoCo; `exojax.tune` and `exojax.evaluate` are the
+    API's functions, beside the driver and evaluation modules."""
     code = (
         "import sys, exojax\n"
         "heavy = [m for m in ('jax', 'mujoco', 'numpy', 'yaml') if m in sys.modules]\n"
         "assert not heavy, heavy\n"
-        "from exojax import tune, evaluate\n"
-        "assert callable(exojax.tune) and callable(exojax.evaluate)\n"
-        "assert hasattr(tune, 'run') and hasattr(evaluate, 'simulate')\n"
-        "assert exojax.tune is tune\n"
+        "from exojax import api, evaluation, tuning\n"
+        "assert exojax.tune is api.tune and exojax.evaluate is api.evaluate\n"
+        "assert hasattr(tuning, 'run') and hasattr(evaluation, 'simulate')\n"
     )
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     proc = subprocess.run(

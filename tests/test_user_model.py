@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import JOINT_NAMES, cli, model, rollout_mujoco, tune, user_model
+from exojax import JOINT_NAMES, cli, model, rollout_mujoco, tuning, user_model
 from exojax import config as cfg
 
 MODELS = pathlib.Path(__file__).resolve().parent / "models"
@@ -110,7 +110,7 @@ def test_the_ankle_point_is_the_users_ankle_joint(legs_task):
 
 def test_users_model_tunes_end_to_end(legs_config, tmp_path):
     """Z-N and the swarm run on the user's joints: Ku near each loop's damping over its lag."""
-    result = tune.run(legs_config, tmp_path / "run")
+    result = tuning.run(legs_config, tmp_path / "run")
     for kind in ("hip", "knee", "ankle"):
         assert np.isfinite(result["itae"][kind]) and result["itae"][kind] > 0
     assert result["itae"]["total"] <= result["zn_itae"]["total"]

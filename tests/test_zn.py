@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import JOINT_KINDS, anthropometry, linear_loop, model, rollout_mujoco, task, tune, zn
+from exojax import JOINT_KINDS, anthropometry, linear_loop, model, rollout_mujoco, task, tuning, zn
 from exojax import config as cfg
 
 PENDULUM = pathlib.Path(__file__).parent / "models" / "pendulum.xml"
@@ -424,5 +424,5 @@ def test_tune_refuses_a_pose_outside_the_range_before_writing(tmp_path):
     """A tune whose zn.pose lies outside a joint's range stops before its run directory exists."""
     config = cfg.from_dict({"zn": {"pose": [0.2, 2.5, 0.0]}})
     with pytest.raises(zn.ZNError, match="zn.pose knee 2.5 rad"):
-        tune.run(config, tmp_path / "run")
+        tuning.run(config, tmp_path / "run")
     assert not (tmp_path / "run").exists()

@@ -54,11 +54,11 @@ def bench_mjx(
 ) -> list[dict]:
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from exojax import rollout_mjx, tune  # noqa: PLC0415
+    from exojax import rollout_mjx, tuning  # noqa: PLC0415
 
     device = rollout_mjx.put(task) if impl == "jax" else None
     evaluate = rollout_mjx.make_evaluate(task, unroll=unroll, precision=precision)
-    device_label = tune.device_name("mjx")
+    device_label = tuning.device_name("mjx")
     rows = []
     for n in batches:
         if impl != "jax":  # buffers sized for the batch
@@ -118,7 +118,7 @@ def bench_mujoco(task, batches, repeats, save=lambda rows: None) -> list[dict]:
 
 def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> dict:
     """Wall time of the paper-sized tune (Z-N + 150 iterations x 30 particles x 3 joints)."""
-    from exojax import tune  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
     walls = {}
     for backend in backends:
@@ -129,7 +129,7 @@ def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> 
             print(f"tune on {backend}: iteration {k}/{total} took {seconds:.2f} s", flush=True)
 
         start = time.perf_counter()
-        result = tune.run(
+        result = tuning.run(
             cfg.override(config, backend=backend), run_dir, force=True, progress=progress
         )
         total = time.perf_counter() - start

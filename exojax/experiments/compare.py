@@ -6,7 +6,7 @@
 One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run
 K seeds each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms
 from the same particles, so each seed is a paired comparison. Every final gain set (and Z-N's)
-is then re-simulated over the full horizon with `exojax.evaluate.simulate` on the C engine, the
+is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
 function `python -m exojax evaluate` runs, and only those numbers enter the report: the paper's
 Table 3 (gains) and Table 5 (max and mean error, RMSE, R^2 per joint, plus ITAE, peak torque and
 the ankle point's error in m) as mean +- sd over seeds (sd with ddof = 1; Z-N has one gain set).
@@ -75,7 +75,7 @@ def _progress(name: str):
 
 def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
     """result.json of one tune: read back where finished, resumed where started, else run."""
-    from exojax import tune  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
     if (path / "result.json").exists():
         stored = json.loads((path / "config.json").read_text())
@@ -88,14 +88,17 @@ def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
         return json.loads((path / "result.json").read_text())
     resume = (path / "config.json").exists()
     _say(f"{name}: {'resuming' if resume else 'tuning'}")
-    return tune.run(config, path, resume=resume, progress=_progress(name), zn_result=zn_result)
+    return tuning.run(config, path, resume=resume, progress=_progress(name), zn_result=zn_result)
 
 
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
     """The C engine's metrics for a gain set (its table form), written as `python -m exojax
     evaluate` does."""
-    from exojax import api, gainset  # noqa: PLC0415
-    from exojax import evaluate as evaluation  # noqa: PLC0415
+    from exojax import (  # noqa: PLC0415
+        api,
+        evaluation,  # noqa: PLC0415
+        gainset,
+    )
 
     metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
     evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
@@ -131,13 +134,13 @@ def compare(
 ) -> dict:
     """Run the comparison into `out` (prepared by the caller); returns results.json's content."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import gainset, plots, tune, zn  # noqa: PLC0415
+    from exojax import gainset, plots, tuning, zn  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     # One engine for every run of the comparison, chosen once for the batch of one tune.
     task = cfg.build_task(config)
-    backend = tune.choose_backend(config, task.steps).backend
+    backend = tuning.choose_backend(config, task.steps).backend
     config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
@@ -264,7 +267,7 @@ def compare(
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.node()})",
         "backend": backend,
-        "device": tune.device_name(backend),
+        "device": tuning.device_name(backend),
         "verify_backend": "mujoco",
         "mode": config.run.mode,
         "sides": config.run.sides,

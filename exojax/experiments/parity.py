@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     if args is None:
         return 2
 
-    from exojax import rollout_mjx, tune  # noqa: PLC0415
+    from exojax import rollout_mjx, tuning  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=args.steps))
     options = set_options(task.mj_model.opt, args.option)
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     mjx = rollout_mjx.evaluate(task, gains.astype(np.float32), device)
     rel = np.abs(mjx - c_engine) / np.abs(c_engine)
     report = {
-        "device": tune.device_name("mjx"),
+        "device": tuning.device_name("mjx"),
         "steps": task.steps,
         "particles": args.particles,
         "options": options,

@@ -171,7 +171,7 @@ def _facts(results: dict) -> list[str]:
         "on both sides); one Z-N stage seeds every run.",
         f"- Tuned on backend `{results['backend']}` ({results['device']}); every gain set "
         f"re-simulated on the C engine over {results['steps']} steps of {results['dt']} s "
-        f"({results['steps'] * results['dt']:.2f} s) by `exojax.evaluate.simulate`, the function "
+        f"({results['steps'] * results['dt']:.2f} s) by `exojax.evaluation.simulate`, the function "
         "`python -m exojax evaluate` runs: all numbers below are those re-simulations.",
         f"- Wall time: {wall['total']:.0f} s in all (Z-N stage {wall['zn']:.1f} s; a tune "
         f"{_pm(wall['tune']['pso'], '{:.0f}')} s for PSO and {_pm(wall['tune']['apso'], '{:.0f}')}"

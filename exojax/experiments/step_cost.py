@@ -152,7 +152,7 @@ def main(argv=None) -> int:
     if args is None:
         return 2
 
-    from exojax import tune  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
     jaxpr, compiled = traced_step(task, args.impl)
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     by_depth = hlo_counts_by_loop_depth(compiled)
     rollout_by_depth = hlo_counts_by_loop_depth(compiled_rollout(task, args.impl, args.batch))
     report = {
-        "device": tune.device_name("mjx"),
+        "device": tuning.device_name("mjx"),
         "mjx_impl": args.impl,
         "jax_operations": sum(jaxpr_ops.values()),
         "loops": {k: jaxpr_ops[k] for k in ("while", "scan", "cond")},

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import pathlib
-import sys
-import types
 
 import numpy as np
 
@@ -68,17 +66,3 @@ def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
         qpos0=tr["qpos0"],
         qvel0=tr["qvel0"],
     )
-
-
-class _CallableModule(types.ModuleType):
-    """This module, callable: `exojax.evaluate(...)` is `exojax.api.evaluate`. Once imported,
-    this module is the package's attribute `exojax.evaluate` (Python sets it), so both the
-    notebook's call and `from exojax import evaluate` work."""
-
-    def __call__(self, gains, config, backend="mujoco"):
-        from exojax import api  # noqa: PLC0415
-
-        return api.evaluate(gains, config, backend)
-
-
-sys.modules[__name__].__class__ = _CallableModule

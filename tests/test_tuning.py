@@ -151,14 +151,14 @@ def test_pso_baseline_runs(tmp_path):
 def test_stopped_run_resumes_to_the_same_gains(tmp_path, backend, size):
     """A run stopped after some iterations and resumed ends with an uninterrupted run's gains,
     on the C engine and on MJX (whose loop queues the next iteration ahead of the checkpoint)."""
-    from exojax import config, tune
+    from exojax import config, tuning
 
     cfg = config.load(_config(tmp_path, backend=backend, **size))
-    whole = tune.run(cfg, tmp_path / "whole")
-    assert tune.run(cfg, tmp_path / "part", stop_after=2) == {}
+    whole = tuning.run(cfg, tmp_path / "whole")
+    assert tuning.run(cfg, tmp_path / "part", stop_after=2) == {}
     assert not (tmp_path / "part" / "result.json").exists()
     seen = []
-    resumed = tune.run(cfg, tmp_path / "part", resume=True, progress=lambda k, *_: seen.append(k))
+    resumed = tuning.run(cfg, tmp_path / "part", resume=True, progress=lambda k, *_: seen.append(k))
     assert seen == [3, 4, 5, 6], "a resume runs only the iterations the stopped run had left"
     assert resumed["gains"] == whole["gains"]
     assert resumed["itae"] == whole["itae"]
@@ -171,17 +171,17 @@ def test_stopped_run_resumes_to_the_same_gains(tmp_path, backend, size):
 def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatch):
     """A run `auto` put on the C engine resumes there where JAX now sees an accelerator (whose
     figures would pick MJX); naming the other engine is refused with one line."""
-    from exojax import config, run_dir, tune
+    from exojax import config, run_dir, tuning
 
     cfg = config.load(_config(tmp_path, iterations=3, backend="auto"))
-    assert tune.run(cfg, tmp_path / "run", stop_after=1) == {}
+    assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
     run_info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run_info == {"backend": "mujoco", "why": "JAX sees no accelerator"}
-    monkeypatch.setattr(tune, "accelerator_present", lambda: True)  # as on a GPU machine
-    monkeypatch.setattr(tune, "throughput_table", lambda: {})  # no figures: auto would take MJX
+    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)  # as on a GPU machine
+    monkeypatch.setattr(tuning, "throughput_table", lambda: {})  # no figures: auto would take MJX
     with pytest.raises(run_dir.RunError, match="tuned on mujoco"):
-        tune.run(config.override(cfg, backend="mjx"), tmp_path / "run", resume=True)
-    result = tune.run(cfg, tmp_path / "run", resume=True)
+        tuning.run(config.override(cfg, backend="mjx"), tmp_path / "run", resume=True)
+    result = tuning.run(cfg, tmp_path / "run", resume=True)
     assert result["backend"] == "mujoco" and result["backend_why"] == "the run was started on it"
 
 
@@ -198,13 +198,13 @@ SLOW_MJX = {
 def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
     """With an accelerator and figures where MJX is far slower at this batch, auto takes the C
     engine, and run.json says why with both predictions."""
-    from exojax import config, tune
+    from exojax import config, tuning
 
-    monkeypatch.setattr(tune, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:Card")
-    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
+    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
+    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
+    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
     cfg = config.load(_config(tmp_path, iterations=2, backend="auto"))
-    assert tune.run(cfg, tmp_path / "run", stop_after=0) == {}
+    assert tuning.run(cfg, tmp_path / "run", stop_after=0) == {}
     run_info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run_info["backend"] == "mujoco"
     assert run_info["predicted_s"]["mujoco"] < run_info["predicted_s"]["mjx"]
@@ -215,24 +215,25 @@ def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_
     """One implementation's figures never stand in for the other's: with `mjx_impl = "warp"` auto
     looks for the warp one's own (an entry named "device (warp)") and says so where there are
     none."""
-    from exojax import config, tune
+    from exojax import config, tuning
 
-    monkeypatch.setattr(tune, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:Card")
+    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
+    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
     cfg = config.override(
         config.load(_config(tmp_path, iterations=2, backend="auto")), mjx_impl="warp"
     )
-    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
-    choice = tune.choose_backend(cfg, 20)
+    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
+    choice = tuning.choose_backend(cfg, 20)
     assert (
         choice.backend == "mjx"
         and choice.reason == "no throughput figures for gpu:Card (warp); taking MJX"
     )
-    monkeypatch.setattr(tune, "throughput_table", lambda: {"gpu:Card (warp)": SLOW_MJX})
-    assert tune.choose_backend(cfg, 20).backend == "mujoco"
+    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card (warp)": SLOW_MJX})
+    assert tuning.choose_backend(cfg, 20).backend == "mujoco"
     jax_cfg = config.override(cfg, mjx_impl="jax")  # and the JAX one never reads the warp figures
     assert (
-        tune.choose_backend(jax_cfg, 20).reason == "no throughput figures for gpu:Card; taking MJX"
+        tuning.choose_backend(jax_cfg, 20).reason
+        == "no throughput figures for gpu:Card; taking MJX"
     )
 
 
@@ -240,13 +241,13 @@ def test_auto_takes_the_c_engine_for_the_paper_tune_on_an_h100_with_warp(monkeyp
     """By the packaged H100 figures (MJX on Warp's kernels: 82 k steps/s at 31 simulations, the C
     engine 270 k on 16 threads), the paper's 31 rollouts x 150 calls finish first on the C engine,
     as the two tunes measured on that machine did (74 s against 237 s)."""
-    from exojax import config, tune
+    from exojax import config, tuning
 
-    monkeypatch.setattr(tune, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tune, "device_name", lambda backend: "gpu:NVIDIA H100 80GB HBM3")
-    monkeypatch.setattr(tune.os, "cpu_count", lambda: 16)
+    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
+    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:NVIDIA H100 80GB HBM3")
+    monkeypatch.setattr(tuning.os, "cpu_count", lambda: 16)
     paper = config.override(config.load(PAPER), backend="auto", mjx_impl="warp")
-    choice = tune.choose_backend(paper, 4000)
+    choice = tuning.choose_backend(paper, 4000)
     assert choice.backend == "mujoco" and "figures of" not in choice.reason
     assert 50 < choice.predicted_s["mujoco"] < 100 < 200 < choice.predicted_s["mjx"] < 400
 
@@ -401,16 +402,16 @@ def test_separate_result_and_gains_yaml_evaluate_per_joint(separate_run, tmp_pat
 def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode):
     """With the sides apart (six swarms, or one over 18 gains), a stopped and resumed run ends
     with an uninterrupted run's gains and history."""
-    from exojax import config, tune
+    from exojax import config, tuning
 
     cfg = config.load(
         _config(tmp_path, steps=100, particles=3, iterations=4, sides="separate", mode=mode)
     )
     # The default model's Z-N stage, as the separate run computed it: shared to save time.
     zn_result = json.loads((separate_run[0] / "zn.json").read_text())
-    whole = tune.run(cfg, tmp_path / "whole", zn_result=zn_result)
-    assert tune.run(cfg, tmp_path / "part", stop_after=2, zn_result=zn_result) == {}
-    resumed = tune.run(cfg, tmp_path / "part", resume=True)
+    whole = tuning.run(cfg, tmp_path / "whole", zn_result=zn_result)
+    assert tuning.run(cfg, tmp_path / "part", stop_after=2, zn_result=zn_result) == {}
+    resumed = tuning.run(cfg, tmp_path / "part", resume=True)
     assert list(whole["gains"]) == list(JOINT_NAMES)
     assert resumed["gains"] == whole["gains"] and resumed["itae"] == whole["itae"]
     h1 = json.loads((tmp_path / "whole" / "history.json").read_text())
@@ -424,12 +425,12 @@ def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode):
 def test_a_run_started_before_sides_existed_resumes(tmp_path):
     """A config.json written before `run.sides` existed (no such key) resumes as the shared run
     it was, instead of being refused as another configuration."""
-    from exojax import config, tune
+    from exojax import config, tuning
 
     cfg = config.load(_config(tmp_path, steps=100, particles=3, iterations=2))
-    assert tune.run(cfg, tmp_path / "run", stop_after=1) == {}
+    assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
     stored = json.loads((tmp_path / "run" / "config.json").read_text())
     del stored["run"]["sides"]
     (tmp_path / "run" / "config.json").write_text(json.dumps(stored))
-    result = tune.run(cfg, tmp_path / "run", resume=True)
+    result = tuning.run(cfg, tmp_path / "run", resume=True)
     assert set(result["gains"]) == set(JOINT_KINDS)

@@ -13,9 +13,7 @@ import functools
 import json
 import os
 import pathlib
-import sys
 import time
-import types
 from collections.abc import Callable
 
 import jax
@@ -391,17 +389,3 @@ def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dic
     if config.run.sides == "separate":
         result["sides"] = "separate"
     return result
-
-
-class _CallableModule(types.ModuleType):
-    """This module, callable: `exojax.tune(...)` is `exojax.api.tune`. Once imported, this module
-    is the package's attribute `exojax.tune` (Python sets it), so both the notebook's call and
-    `from exojax import tune` work."""
-
-    def __call__(self, config, out=None, **options):
-        from exojax import api  # noqa: PLC0415
-
-        return api.tune(config, out, **options)
-
-
-sys.modules[__name__].__class__ = _CallableModule
