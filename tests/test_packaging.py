@@ -1,6 +1,7 @@
 """The built wheel carries the model and its data: an installed exojax needs no checkout."""
 
 import pathlib
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -27,8 +28,18 @@ print(task.mj_model.nu, task.qref.shape)
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> pathlib.Path:
     out = tmp_path_factory.mktemp("wheel")
+    # Built from a copy of the sources: a build in place leaves build/ and egg-info behind.
+    source = tmp_path_factory.mktemp("source") / "exojax"
+    shutil.copytree(
+        ROOT,
+        source,
+        symlinks=True,
+        ignore=shutil.ignore_patterns(
+            ".git", ".venv", "runs", "build", "*.egg-info", "__pycache__"
+        ),
+    )
     subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)],
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(source)],
         check=True,
         capture_output=True,
     )
