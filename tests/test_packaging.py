@@ -35,7 +35,15 @@ def wheel(tmp_path_factory) -> pathlib.Path:
         source,
         symlinks=True,
         ignore=shutil.ignore_patterns(
-            ".git", ".venv", "runs", "build", "*.egg-info", "__pycache__"
+            ".git",
+            ".venv",
+            ".whl",
+            ".gl",
+            ".jax_cache",
+            "runs",
+            "build",
+            "*.egg-info",
+            "__pycache__",
         ),
     )
     subprocess.run(
