@@ -101,6 +101,7 @@ def tune(
     resume: bool = False,
     force: bool = False,
     progress: Callable[[int, int, dict, float], None] | None = None,
+    zn_progress: Callable[[int, int, dict], None] | None = None,
 ) -> Result:
     """Tune a configuration: Z-N, then the swarms; `exojax.tuning.run` with a notebook's defaults.
 
@@ -109,6 +110,7 @@ def tune(
         out: the run directory; None tunes in a temporary one and keeps only the Result.
         resume, force: continue the run in `out`, or discard it and start over.
         progress: called after every iteration with (k, K, best ITAE per swarm, seconds).
+        zn_progress: called after each joint kind's Z-N test with (done, 3, {kind: Ku}).
 
     Returns:
         The Result (result.json's content).
@@ -116,11 +118,12 @@ def tune(
     from exojax import tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
 
     config = load_config(config)
+    report = {"progress": progress, "zn_progress": zn_progress}
     if out is None:
         with tempfile.TemporaryDirectory(prefix="exojax-tune-") as tmp:
-            return Result(tuning.run(config, pathlib.Path(tmp) / "run", progress=progress))
+            return Result(tuning.run(config, pathlib.Path(tmp) / "run", **report))
     out = pathlib.Path(out)
-    return Result(tuning.run(config, out, resume=resume, force=force, progress=progress), out)
+    return Result(tuning.run(config, out, resume=resume, force=force, **report), out)
 
 
 def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "mujoco") -> Metrics:

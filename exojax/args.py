@@ -38,6 +38,21 @@ def positive_int(name: str):
     return int_at_least(name, 1)
 
 
+def positive_float(name: str):
+    """An argparse type: a finite number above 0, else one line naming `name`."""
+
+    def parse(text):
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not value > 0 or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"{name} must be a positive number, got {text}")
+        return value
+
+    return parse
+
+
 def check_output_file(path, flag: str = "--out") -> None:
     """Before the work, not after it: a file to write whose folder exists and that is no folder."""
     import pathlib  # noqa: PLC0415

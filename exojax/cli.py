@@ -9,10 +9,9 @@ from __future__ import annotations
 import argparse
 import pathlib
 import sys
-import time
 
 from exojax import config as cfg
-from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
+from exojax.args import OneLineParser, UsageError, int_at_least, positive_float, positive_int
 
 EXIT_USAGE = 2
 EXIT_DIVERGED = 1
@@ -30,6 +29,7 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--iterations", type=positive_int("--iterations"))
     t.add_argument("--particles", type=positive_int("--particles"))
     t.add_argument("--seed", type=int_at_least("--seed", 0))
+    _subject_arguments(t)
     t.add_argument("--resume", action="store_true", help="continue the run in --out")
     t.add_argument("--force", action="store_true", help="discard the run in --out, start over")
 
@@ -48,7 +48,15 @@ def parser() -> argparse.ArgumentParser:
         "file (required where there is none)",
     )
     e.add_argument("--backend", choices=("mujoco", "mjx"), default="mujoco")
+    _subject_arguments(e)
     return p
+
+
+def _subject_arguments(p: argparse.ArgumentParser) -> None:
+    """--height and --mass: the config's subject, replaced (checked against the supported range
+    with the rest of the config)."""
+    p.add_argument("--height", type=positive_float("--height"), help="subject height, m")
+    p.add_argument("--mass", type=positive_float("--mass"), help="subject mass, kg")
 
 
 def _tune_config(args) -> cfg.Config:
@@ -67,28 +75,9 @@ def _tune_config(args) -> cfg.Config:
         iterations=args.iterations,
         particles=args.particles,
         seed=args.seed,
+        height=args.height,
+        mass=args.mass,
     )
-
-
-class _TerminalProgress:
-    """A one-line progress bar on stderr: iteration, best ITAE per swarm, time left."""
-
-    def __init__(self):
-        self.start = None  # (perf_counter, iterations done) at this invocation's first report
-
-    def __call__(self, k, total, best, seconds):
-        now = time.perf_counter()
-        if self.start is None:
-            self.start = (now - seconds, k - 1)
-        done = k - self.start[1]  # iterations run by this invocation (a resume starts late)
-        left = (now - self.start[0]) / done * (total - k)
-        filled = int(24 * k / total)
-        bests = " ".join(f"{n} {v:.4g}" for n, v in best.items())
-        bar = "#" * filled + "-" * (24 - filled)
-        sys.stderr.write(f"\r[{bar}] {k}/{total}  best ITAE {bests}  {left:4.0f} s left ")
-        if k == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
 
 def _itae_text(itae: dict) -> str:
@@ -97,11 +86,17 @@ def _itae_text(itae: dict) -> str:
 
 
 def tune(args) -> int:
-    from exojax import api  # noqa: PLC0415
+    from exojax import api, progress  # noqa: PLC0415
 
     config = _tune_config(args)
-    progress = _TerminalProgress() if sys.stderr.isatty() else None
-    result = api.tune(config, args.out, resume=args.resume, force=args.force, progress=progress)
+    result = api.tune(
+        config,
+        args.out,
+        resume=args.resume,
+        force=args.force,
+        progress=progress.iterations("tune (best ITAE)"),
+        zn_progress=progress.callback("Z-N"),
+    )
     data = result.data
     print(
         f"{data['method']} on {data['backend']}: ITAE {_itae_text(data['itae'])} "
@@ -114,15 +109,13 @@ def tune(args) -> int:
 
 def _evaluate_config(args) -> cfg.Config:
     """--config, else the config.json beside the gains file (a run's own model and horizon)."""
-    if args.config is not None:
-        return cfg.load(args.config)
-    beside = args.gains.parent / "config.json"
-    if not beside.exists():
+    path = args.config if args.config is not None else args.gains.parent / "config.json"
+    if args.config is None and not path.exists():
         raise UsageError(
             f"exojax evaluate: no config.json beside {args.gains}: pass --config with the "
             "experiment the gains were tuned for"
         )
-    return cfg.load(beside)
+    return cfg.override(cfg.load(path), height=args.height, mass=args.mass)
 
 
 def evaluate(args) -> int:

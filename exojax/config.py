@@ -303,15 +303,18 @@ def override(config: Config, **changes) -> Config:
     """Command-line overrides: `override(c, particles=8)`; None leaves a field as it is."""
     swarm_keys = {"particles", "iterations", "method"}
     run_keys = {"seed", "backend", "mode", "steps", "mjx_impl", "sides"}
+    subject_keys = {"height", "mass"}
     sw = {k: v for k, v in changes.items() if k in swarm_keys and v is not None}
     rn = {k: v for k, v in changes.items() if k in run_keys and v is not None}
-    unknown = set(changes) - swarm_keys - run_keys
+    sb = {k: v for k, v in changes.items() if k in subject_keys and v is not None}
+    unknown = set(changes) - swarm_keys - run_keys - subject_keys
     if unknown:
         raise ConfigError(f"unknown override {sorted(unknown)[0]}")
     config = dataclasses.replace(
         config,
         swarm=dataclasses.replace(config.swarm, **sw),
         run=dataclasses.replace(config.run, **rn),
+        subject=dataclasses.replace(config.subject, **sb),
     )
     return validate(config)
 

@@ -89,6 +89,27 @@ class Progress:
         self.close()
 
 
+def callback(desc: str, stream: TextIO | None = None):
+    """`report(done, total, status)` drawing one Progress, made at the first report, closed at
+    the last: the form the core's long loops (Z-N, a tune's iterations) report through."""
+    bars: list[Progress] = []
+
+    def report(done: int, total: int, status: dict) -> None:
+        if not bars:
+            bars.append(Progress(total, desc, stream))
+        bars[0].update(done, **status)
+        if done >= total:
+            bars[0].close()
+
+    return report
+
+
+def iterations(desc: str, stream: TextIO | None = None):
+    """A tune's `progress(k, K, best ITAE per swarm, seconds)` as a Progress."""
+    report = callback(desc, stream)
+    return lambda k, total, best, seconds: report(k, total, best)
+
+
 def _interval(seconds: float) -> str:
     if seconds != seconds:  # nan: no rate yet
         return "?"

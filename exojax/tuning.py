@@ -237,6 +237,7 @@ def run(
     progress: Callable[[int, int, dict, float], None] | None = None,
     stop_after: int | None = None,
     zn_result: dict | None = None,
+    zn_progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
     """Tune, writing the run directory; returns result.json's content.
 
@@ -247,11 +248,13 @@ def run(
         stop_after: end (as if killed) after this many iterations of this invocation: for tests.
         zn_result: a Z-N result to seed from (as `zn.run_zn` returns it), so that several runs
             share one Z-N stage; None runs the stage (or reads the run's zn.json on resume).
+        progress: called after every iteration with (k, K, best ITAE per swarm, seconds).
+        zn_progress: called by the Z-N stage after each joint kind (see `zn.run_zn`).
     """
     out = pathlib.Path(out)
     task, choice = _prepare(config, out, resume, force)
     started = time.perf_counter()
-    zn_result = _zn_stage(out, task, config, zn_result)
+    zn_result = _zn_stage(out, task, config, zn_result, zn_progress)
     # Z-N is per joint kind: with the sides apart, its gains seed both sides.
     zn_gains = gainset.GainSet(zn.zn_array(zn_result))
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
@@ -295,11 +298,11 @@ def _prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
     return task, choice
 
 
-def _zn_stage(out: pathlib.Path, task: Task, config: cfg.Config, zn_result: dict | None) -> dict:
+def _zn_stage(out: pathlib.Path, task: Task, config: cfg.Config, zn_result, progress) -> dict:
     """The run's Z-N result: its zn.json where it has one, else the one given, else computed."""
     if (out / "zn.json").exists():
         return json.loads((out / "zn.json").read_text())
-    zn_result = zn_result or zn.run_zn(task.mj_model, config.zn)
+    zn_result = zn_result or zn.run_zn(task.mj_model, config.zn, progress=progress)
     (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
     return zn_result
 

@@ -493,6 +493,7 @@ def run_zn(
     mj_model: mujoco.MjModel,
     config: ZNConfig | None = None,
     adr: model.Addresses | None = None,
+    progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
     """Ku, Tu and Z-N gains of every joint kind: {"hip": {"ku", "tu", "kp", "ki", "kd"}, ...}.
 
@@ -500,15 +501,19 @@ def run_zn(
         mj_model: the exoskeleton model, for any supported subject.
         config: the Z-N settings; the defaults derive everything from the model.
         adr: the six joints' addresses in role order; looked up in `mj_model` if None.
+        progress: called after each joint kind with (kinds done, kinds, {kind: Ku}).
     """
     config = config or default_zn_config()
     result = {}
-    for kind, test in plans(mj_model, config, adr).items():
+    tests = plans(mj_model, config, adr)
+    for kind, test in tests.items():
         simulate = make_joint_loop(mj_model, test.rig, config.step, test.duration)
         ku, tu = ultimate_gain(
             simulate, float(mj_model.opt.timestep), test.kp_start, test.kp_step, config
         )
         result[kind] = {"ku": ku, "tu": tu, **dict(zip(GAIN_NAMES, zn_gains(ku, tu), strict=True))}
+        if progress is not None:
+            progress(len(result), len(tests), {f"Ku {k}": r["ku"] for k, r in result.items()})
     return result
 
 

@@ -156,6 +156,9 @@ def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
         (["--frobnicate"], "unrecognized arguments"),
         ([], "already holds a run"),
         (["--resume", "--force"], "contradict"),
+        (["--height", "3.0", "--force"], "subject.height 3.0 m is outside the supported range"),
+        (["--mass", "heavy", "--force"], "--mass must be a number"),
+        (["--height", "-1.7", "--force"], "--height must be a positive number"),
     ],
 )
 def test_tune_bad_arguments_leave_run_untouched(tmp_path, capsys, extra, expect):
@@ -276,3 +279,27 @@ def test_evaluate_reads_a_gains_yaml_of_the_former_form(tmp_path):
     argv = ["evaluate", "--gains", str(path), "--config", str(QUICK), "--out", str(out)]
     assert cli.main(argv) == 0
     assert json.loads((out / "metrics.json").read_text())["gains"] == GOOD_GAINS["gains"]
+
+
+def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
+    """--height and --mass replace the config's subject: the run's config.json records them, and
+    an evaluation with them differs from one of the default subject."""
+    short = _write(
+        tmp_path / "short.toml", "[run]\nsteps = 30\n[swarm]\nparticles = 2\niterations = 1\n"
+    )
+    run = tmp_path / "run"
+    args = ["tune", "--config", str(short), "--out", str(run), "--backend", "mujoco"]
+    assert cli.main([*args, "--height", "1.6", "--mass", "55"]) == 0
+    # Off a terminal the progress of Z-N and of the iterations is plain lines on stderr.
+    err = capsys.readouterr().err
+    assert "Z-N: 3/3 (100 %)" in err and "tune (best ITAE): 1/1 (100 %)" in err, err
+    subject = json.loads((run / "config.json").read_text())["subject"]
+    assert subject == {"height": 1.6, "mass": 55.0}
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    totals = []
+    for extra in ([], ["--height", "1.9", "--mass", "100"]):
+        out = tmp_path / f"ev{len(totals)}"
+        argv = ["evaluate", "--gains", str(gains), "--config", str(short), "--out", str(out)]
+        assert cli.main([*argv, *extra]) == 0
+        totals.append(json.loads((out / "metrics.json").read_text())["itae"]["total"])
+    assert totals[0] != totals[1]

@@ -63,16 +63,6 @@ def _say(message: str) -> None:
     print(f"[compare] {message}", flush=True)
 
 
-def _progress(name: str):
-
-    def callback(k, total, best, seconds):
-        if k == total or k % max(1, total // 10) == 0:
-            bests = " ".join(f"{n} {v:.4g}" for n, v in best.items())
-            _say(f"{name}: {k}/{total}  best ITAE {bests}  ({seconds:.2f} s/iteration)")
-
-    return callback
-
-
 def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
     """result.json of one tune: read back where finished, resumed where started, else run."""
     from exojax import tuning  # noqa: PLC0415
@@ -88,7 +78,11 @@ def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
         return json.loads((path / "result.json").read_text())
     resume = (path / "config.json").exists()
     _say(f"{name}: {'resuming' if resume else 'tuning'}")
-    return tuning.run(config, path, resume=resume, progress=_progress(name), zn_result=zn_result)
+    from exojax import progress  # noqa: PLC0415
+
+    return tuning.run(
+        config, path, resume=resume, progress=progress.iterations(name), zn_result=zn_result
+    )
 
 
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
@@ -134,7 +128,7 @@ def compare(
 ) -> dict:
     """Run the comparison into `out` (prepared by the caller); returns results.json's content."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import gainset, plots, tuning, zn  # noqa: PLC0415
+    from exojax import gainset, plots, progress, tuning, zn  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -165,7 +159,7 @@ def compare(
         zn_s = stage["wall_s"]
     else:
         _say("Z-N stage")
-        zn_result = zn.run_zn(task.mj_model, config.zn)
+        zn_result = zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
         zn_s = time.perf_counter() - tick
         (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
         (out / "zn_wall.json").write_text(
@@ -203,6 +197,7 @@ def compare(
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides))
     results_of["zn"].append({"seed": None, "gains": zn_gains.to_dict()})
     gains_files = {m: [] for m in METHODS}
+    evaluations = progress.Progress(sum(map(len, results_of.values())), "evaluate")
     for method in METHODS:
         for run in results_of[method]:
             name = method if run["seed"] is None else f"{method}_seed{run['seed']}"
@@ -218,6 +213,8 @@ def compare(
             gains_files[method].append(run["gains_file"])
             if "tune_itae" in run:
                 tune_itae.append((run["tune_itae"], run["metrics"]["itae"]))
+            evaluations.update(sum(map(len, gains_files.values())), last=name)
+    evaluations.close()
     gap = largest_relative_gap(tune_itae)
 
     summary = summarize(results_of)
