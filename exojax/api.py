@@ -6,8 +6,8 @@
     metrics = exojax.evaluate(result, "experiments/quick.toml")
     print(metrics.itae, metrics.diverged)
 
-`exojax.tune` and `exojax.evaluate` are these functions (the modules of those names are callable
-and forward here, see `exojax.__init__`); `python -m exojax tune` and `evaluate` call them too.
+`exojax.tune` and `exojax.evaluate` are these functions; `python -m exojax tune` and `evaluate`
+call them too.
 """
 
 from __future__ import annotations
@@ -101,26 +101,29 @@ def tune(
     resume: bool = False,
     force: bool = False,
     progress: Callable[[int, int, dict, float], None] | None = None,
+    zn_progress: Callable[[int, int, dict], None] | None = None,
 ) -> Result:
-    """Tune a configuration: Z-N, then the swarms; `exojax.tune.run` with a notebook's defaults.
+    """Tune a configuration: Z-N, then the swarms; `exojax.tuning.run` with a notebook's defaults.
 
     Args:
         config: a Config, or the path of an experiment TOML or a run's config.json.
         out: the run directory; None tunes in a temporary one and keeps only the Result.
         resume, force: continue the run in `out`, or discard it and start over.
         progress: called after every iteration with (k, K, best ITAE per swarm, seconds).
+        zn_progress: called after each joint kind's Z-N test with (done, 3, {kind: Ku}).
 
     Returns:
         The Result (result.json's content).
     """
-    from exojax import tune as driver  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
+    from exojax import tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
 
     config = load_config(config)
+    report = {"progress": progress, "zn_progress": zn_progress}
     if out is None:
         with tempfile.TemporaryDirectory(prefix="exojax-tune-") as tmp:
-            return Result(driver.run(config, pathlib.Path(tmp) / "run", progress=progress))
+            return Result(tuning.run(config, pathlib.Path(tmp) / "run", **report))
     out = pathlib.Path(out)
-    return Result(driver.run(config, out, resume=resume, force=force, progress=progress), out)
+    return Result(tuning.run(config, out, resume=resume, force=force, **report), out)
 
 
 def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "mujoco") -> Metrics:
@@ -136,7 +139,7 @@ def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "muj
     Returns:
         The Metrics (metrics.json's content, the gain set and the traces).
     """
-    from exojax import evaluate as evaluation  # noqa: PLC0415
+    from exojax import evaluation  # noqa: PLC0415
 
     gain_set = gainset.coerce(gains)
     report, traces = evaluation.simulate(load_config(config), gain_set, backend)

@@ -272,7 +272,7 @@ def loop_model(mj_model: mujoco.MjModel, rig: Rig) -> mujoco.MjModel:
 def make_joint_loop(mj_model: mujoco.MjModel, rig: Rig, step: float, duration: float) -> Simulate:
     """`simulate` for a rig on any model whose tested hinge joints each drive an actuator.
 
-    The tested joints run the real PID law with gains (kp, 0, 0), saturated at the ctrlrange,
+    The tested joints run the real PID law with gains (kp, 0, 0), saturated at the torque limit,
     on `loop_model`; the reference of the first steps by `step` from its start and the others
     stay at theirs, so that every mode of the group is excited (stepping a left and right joint
     alike would leave their antisymmetric mode at rest).
@@ -292,7 +292,7 @@ def make_joint_loop(mj_model: mujoco.MjModel, rig: Rig, step: float, duration: f
     qadr = m.jnt_qposadr[tested]
     qref = qpos0[qadr].copy()
     qref[0] += step
-    limit = m.actuator_ctrlrange[acts, 1]
+    limit = np.array([model.torque_limit(m, a) for a in acts])
     dt, steps = float(m.opt.timestep), int(round(duration / m.opt.timestep))
 
     def simulate(kps: np.ndarray) -> np.ndarray:
@@ -493,6 +493,7 @@ def run_zn(
     mj_model: mujoco.MjModel,
     config: ZNConfig | None = None,
     adr: model.Addresses | None = None,
+    progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
     """Ku, Tu and Z-N gains of every joint kind: {"hip": {"ku", "tu", "kp", "ki", "kd"}, ...}.
 
@@ -500,15 +501,19 @@ def run_zn(
         mj_model: the exoskeleton model, for any supported subject.
         config: the Z-N settings; the defaults derive everything from the model.
         adr: the six joints' addresses in role order; looked up in `mj_model` if None.
+        progress: called after each joint kind with (kinds done, kinds, {kind: Ku}).
     """
     config = config or default_zn_config()
     result = {}
-    for kind, test in plans(mj_model, config, adr).items():
+    tests = plans(mj_model, config, adr)
+    for kind, test in tests.items():
         simulate = make_joint_loop(mj_model, test.rig, config.step, test.duration)
         ku, tu = ultimate_gain(
             simulate, float(mj_model.opt.timestep), test.kp_start, test.kp_step, config
         )
         result[kind] = {"ku": ku, "tu": tu, **dict(zip(GAIN_NAMES, zn_gains(ku, tu), strict=True))}
+        if progress is not None:
+            progress(len(result), len(tests), {f"Ku {k}": r["ku"] for k, r in result.items()})
     return result
 
 

@@ -6,7 +6,7 @@
 One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run
 K seeds each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms
 from the same particles, so each seed is a paired comparison. Every final gain set (and Z-N's)
-is then re-simulated over the full horizon with `exojax.evaluate.simulate` on the C engine, the
+is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
 function `python -m exojax evaluate` runs, and only those numbers enter the report: the paper's
 Table 3 (gains) and Table 5 (max and mean error, RMSE, R^2 per joint, plus ITAE, peak torque and
 the ankle point's error in m) as mean +- sd over seeds (sd with ddof = 1; Z-N has one gain set).
@@ -63,19 +63,9 @@ def _say(message: str) -> None:
     print(f"[compare] {message}", flush=True)
 
 
-def _progress(name: str):
-
-    def callback(k, total, best, seconds):
-        if k == total or k % max(1, total // 10) == 0:
-            bests = " ".join(f"{n} {v:.4g}" for n, v in best.items())
-            _say(f"{name}: {k}/{total}  best ITAE {bests}  ({seconds:.2f} s/iteration)")
-
-    return callback
-
-
 def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
     """result.json of one tune: read back where finished, resumed where started, else run."""
-    from exojax import tune  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
     if (path / "result.json").exists():
         stored = json.loads((path / "config.json").read_text())
@@ -88,14 +78,21 @@ def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
         return json.loads((path / "result.json").read_text())
     resume = (path / "config.json").exists()
     _say(f"{name}: {'resuming' if resume else 'tuning'}")
-    return tune.run(config, path, resume=resume, progress=_progress(name), zn_result=zn_result)
+    from exojax import progress  # noqa: PLC0415
+
+    return tuning.run(
+        config, path, resume=resume, progress=progress.iterations(name), zn_result=zn_result
+    )
 
 
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
     """The C engine's metrics for a gain set (its table form), written as `python -m exojax
     evaluate` does."""
-    from exojax import api, gainset  # noqa: PLC0415
-    from exojax import evaluate as evaluation  # noqa: PLC0415
+    from exojax import (  # noqa: PLC0415
+        api,
+        evaluation,  # noqa: PLC0415
+        gainset,
+    )
 
     metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
     evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
@@ -131,13 +128,13 @@ def compare(
 ) -> dict:
     """Run the comparison into `out` (prepared by the caller); returns results.json's content."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import gainset, plots, tune, zn  # noqa: PLC0415
+    from exojax import gainset, plots, progress, tuning, zn  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     # One engine for every run of the comparison, chosen once for the batch of one tune.
     task = cfg.build_task(config)
-    backend = tune.choose_backend(config, task.steps).backend
+    backend = tuning.choose_backend(config, task.steps).backend
     config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
@@ -162,7 +159,7 @@ def compare(
         zn_s = stage["wall_s"]
     else:
         _say("Z-N stage")
-        zn_result = zn.run_zn(task.mj_model, config.zn)
+        zn_result = zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
         zn_s = time.perf_counter() - tick
         (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
         (out / "zn_wall.json").write_text(
@@ -200,6 +197,7 @@ def compare(
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides))
     results_of["zn"].append({"seed": None, "gains": zn_gains.to_dict()})
     gains_files = {m: [] for m in METHODS}
+    evaluations = progress.Progress(sum(map(len, results_of.values())), "evaluate")
     for method in METHODS:
         for run in results_of[method]:
             name = method if run["seed"] is None else f"{method}_seed{run['seed']}"
@@ -215,6 +213,8 @@ def compare(
             gains_files[method].append(run["gains_file"])
             if "tune_itae" in run:
                 tune_itae.append((run["tune_itae"], run["metrics"]["itae"]))
+            evaluations.update(sum(map(len, gains_files.values())), last=name)
+    evaluations.close()
     gap = largest_relative_gap(tune_itae)
 
     summary = summarize(results_of)
@@ -264,7 +264,7 @@ def compare(
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.node()})",
         "backend": backend,
-        "device": tune.device_name(backend),
+        "device": tuning.device_name(backend),
         "verify_backend": "mujoco",
         "mode": config.run.mode,
         "sides": config.run.sides,
