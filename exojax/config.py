@@ -21,6 +21,7 @@ from exojax import (
     JOINT_NAMES,
     anthropometry,
     gainset,
+    gait_file,
     model,
     swarm,
     task,
@@ -262,12 +263,12 @@ def from_dict(raw: dict) -> Config:
 
 def resolve_files(config: Config, folder: str | pathlib.Path) -> Config:
     """The config with every file it names made absolute, relative ones taken from `folder`."""
-    if not config.model.file:
-        return config
-    file = pathlib.Path(folder) / pathlib.Path(config.model.file).expanduser()
-    return dataclasses.replace(
-        config, model=dataclasses.replace(config.model, file=str(file.resolve()))
-    )
+    if config.model.file:
+        file = pathlib.Path(folder) / pathlib.Path(config.model.file).expanduser()
+        config = dataclasses.replace(
+            config, model=dataclasses.replace(config.model, file=str(file.resolve()))
+        )
+    return resolve_gait_file(config, folder)
 
 
 def load(path: str | pathlib.Path) -> Config:
@@ -285,6 +286,24 @@ def load(path: str | pathlib.Path) -> Config:
     if not isinstance(raw, dict):
         raise ConfigError(f"malformed config {path}: not a table of tables")
     return resolve_files(from_dict(raw), path.parent)
+
+
+def resolve_gait_file(config: Config, folder: str | pathlib.Path) -> Config:
+    """`[gait] file` made absolute (a relative one is taken from `folder`, the config file's) and
+    read once, so that a bad file is refused in one line before anything runs.
+
+    Raises:
+        ConfigError: the file does not exist.
+        gait_file.GaitError: its contents fail a check (joint ranges are checked with the model).
+    """
+    if not config.gait.file:
+        return config
+    path = pathlib.Path(config.gait.file).expanduser()
+    path = (path if path.is_absolute() else pathlib.Path(folder) / path).resolve()
+    if not path.is_file():
+        raise ConfigError(f"gait.file not found: {path}")
+    gait_file.read_cycle(path)
+    return dataclasses.replace(config, gait=dataclasses.replace(config.gait, file=str(path)))
 
 
 def to_dict(config: Config) -> dict:
