@@ -195,6 +195,10 @@ def load_model(
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
     """Every model exojax runs is compiled here, so that what a rollout needs of every model
     (such as room for per-simulation controller state) is set in one place."""
+    from exojax import native  # noqa: PLC0415
+
+    # The native C-engine loop keeps each simulation's gains and PID/ITAE state in userdata.
+    spec.nuserdata = max(spec.nuserdata, native.USERDATA_SIZE)
     return spec.compile()
 
 

@@ -1,7 +1,12 @@
 """The rollout on the MuJoCo C engine: `mujoco.batch.Batch` steps all particles on all cores.
 
-The PID law runs in NumPy between physics steps (the batch releases the GIL while it steps), so
-it is exactly the law the MJX rollout runs.
+Two loops run the same law (`exojax.pid`, the law the MJX rollout runs) and the same ITAE:
+- native (the default where it loads): the whole horizon in one `Batch.rollout` call, the law
+  and the ITAE sum inside MuJoCo's control callback on every thread (`exojax.native`);
+- NumPy: the law between physics steps in Python (the batch releases the GIL while it steps),
+  the reference the native loop is tested against, and the fallback where it cannot load.
+Both score +inf for a particle whose command is not finite, whose error passes the limit, or
+whose MuJoCo warning counters rise.
 """
 
 from __future__ import annotations
@@ -10,11 +15,69 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax import metrics, pid
+from exojax import metrics, native, pid
 from exojax.task import Task
 
 
-def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
+def _use_native(task: Task, native_loop: bool | None) -> bool:
+    """native_loop None: the native loop where it loads and the model has room for it."""
+    if native_loop is None:
+        return native.supports(task.mj_model) and native.available()
+    if native_loop and not native.supports(task.mj_model):
+        raise ValueError(
+            "the model has no room for the native loop: compile it through compile_spec"
+        )
+    return native_loop
+
+
+def _run(task: Task, gains: np.ndarray, nthread: int, record: bool, native_loop=None):
+    if _use_native(task, native_loop):
+        return _run_native(task, gains, nthread, record)
+    return _run_numpy(task, gains, nthread, record)
+
+
+def native_loop_of(task: Task) -> native.Loop:
+    """The task's six joints, limits, reference and filter, as the native loop reads them."""
+    adr = task.adr
+    return native.Loop(
+        qpos=adr.qpos,
+        actuator=adr.actuator,
+        limit=adr.torque_limit,
+        qref=task.qref,
+        dt=task.dt,
+        derivative_tau=task.control.derivative_tau,
+        max_error=task.control.max_error,
+    )
+
+
+def _run_native(task: Task, gains: np.ndarray, nthread: int, record: bool):
+    gains = np.asarray(gains, dtype=float)
+    fields = ("qpos", "ctrl", "actuator_force") if record else ()
+    out = native.run(
+        task.mj_model,
+        native_loop_of(task),
+        pid.per_actuator(gains),
+        task.qpos0,
+        task.qvel0,
+        task.steps,
+        nthread,
+        fields,
+    )
+    score = np.where(out.diverged[:, None], np.inf, metrics.per_group(out.itae, gains.shape[-2]))
+    rec = None
+    if record:
+        adr, qpos = task.adr, out.records["qpos"]
+        # Recorded after each step; sample k is the state before step k.
+        q = np.concatenate([np.broadcast_to(task.qpos0, qpos[:, :1].shape), qpos[:, :-1]], 1)
+        rec = {
+            "q": q[..., adr.qpos].swapaxes(0, 1),
+            "ctrl": out.records["ctrl"][..., adr.actuator].swapaxes(0, 1),
+            "tau": out.records["actuator_force"][..., adr.actuator].swapaxes(0, 1),
+        }
+    return score, rec
+
+
+def _run_numpy(task: Task, gains: np.ndarray, nthread: int, record: bool):
     gains = np.asarray(gains, dtype=float)
     n = len(gains)
     adr, dt, control = task.adr, task.dt, task.control
@@ -31,6 +94,8 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
     itae = np.zeros((n, 6))
     abs_prev, t_prev = np.abs(error), 0.0
     diverged = np.zeros(n, dtype=bool)
+    warnings = sims.warning[..., 1]  # (n, mjNWARNING) counts, live
+    warned_before = warnings.sum(axis=-1)
     rec = {k: np.zeros((task.steps, n, 6)) for k in ("q", "ctrl", "tau")} if record else None
     if record:
         rec["solver_niter"] = np.zeros((task.steps, n), dtype=int)
@@ -55,6 +120,7 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
                 sims.step(None if len(alive) == n else alive)
             except batch.SimulationError as err:
                 diverged[err.ids] = True
+            diverged |= warnings.sum(axis=-1) > warned_before
             if record:
                 rec["tau"][k] = force[:, adr.actuator]
                 rec["solver_niter"][k] = niter.max(axis=-1)  # the slowest island
@@ -62,7 +128,9 @@ def _run(task: Task, gains: np.ndarray, nthread: int, record: bool):
     return score, rec
 
 
-def evaluate(task: Task, gains: np.ndarray, nthread: int = 0) -> np.ndarray:
+def evaluate(
+    task: Task, gains: np.ndarray, nthread: int = 0, native_loop: bool | None = None
+) -> np.ndarray:
     """ITAE per particle and joint kind.
 
     Args:
@@ -70,22 +138,27 @@ def evaluate(task: Task, gains: np.ndarray, nthread: int = 0) -> np.ndarray:
         gains: (P, K, 3) particle x gain group x (Kp, Ki, Kd): K = 3 joint kinds (hip, knee,
             ankle; left and right share them) or K = 6 joints (`exojax.JOINT_NAMES` order).
         nthread: threads for the batch; 0 takes every core.
+        native_loop: True for the native loop, False for the NumPy loop, None for the native
+            one where it loads.
 
     Returns:
         (P, K) ITAE per group (for K = 3 left and right summed); +inf where the particle
         diverged.
     """
-    return _run(task, gains, nthread, record=False)[0]
+    return _run(task, gains, nthread, record=False, native_loop=native_loop)[0]
 
 
 def solver_iterations(task: Task, gains: np.ndarray) -> np.ndarray:
     """(T, P) Newton iterations each simulation's constraint solve took at each step."""
-    return _run(task, gains, nthread=0, record=True)[1]["solver_niter"]
+    return _run_numpy(task, gains, nthread=0, record=True)[1]["solver_niter"]
 
 
-def traces(task: Task, gains: np.ndarray) -> dict:
-    """Full traces of one gain set (K, 3): t (T,), qref q ctrl tau (T, 6), and the ITAE (K,)."""
-    score, rec = _run(task, np.asarray(gains)[None], nthread=1, record=True)
+def traces(task: Task, gains: np.ndarray, native_loop: bool | None = None) -> dict:
+    """Full traces of one gain set (K, 3): t (T,), qref q ctrl tau (T, 6), and the ITAE (K,).
+
+    `ctrl` is what was written to data.ctrl before each step: replayed, it reproduces `q`.
+    """
+    score, rec = _run(task, np.asarray(gains)[None], 1, record=True, native_loop=native_loop)
     return {
         "t": task.times,
         "qref": task.qref.copy(),
