@@ -267,6 +267,18 @@ def _probe(callback) -> None:
 
 
 @functools.cache
+def mjdata_offsets() -> dict:
+    """{member: byte offset} of qpos, ctrl and userdata in the mjData struct, found on two probe
+    models of different sizes (with every neighbouring array non-empty) and checked equal."""
+    probe = mujoco.MjModel.from_xml_string(_PROBE_XML.format(size=USERDATA_SIZE))
+    offsets = _struct_offsets(mujoco.MjData(probe))
+    other = mujoco.MjModel.from_xml_string(_OTHER_XML)
+    if _struct_offsets(mujoco.MjData(other)) != offsets:
+        raise RuntimeError("mjData member offsets differ between two models")
+    return offsets
+
+
+@functools.cache
 def _callback():
     """The control callback and a silent warning handler (ctypes function pointers), built and
     checked once."""
@@ -274,11 +286,7 @@ def _callback():
     from numba.extending import intrinsic  # noqa: PLC0415
 
     kernel = _compile_kernel()
-    probe = mujoco.MjModel.from_xml_string(_PROBE_XML.format(size=USERDATA_SIZE))
-    offsets = _struct_offsets(mujoco.MjData(probe))
-    other = mujoco.MjModel.from_xml_string(_OTHER_XML)  # other sizes, the same layout
-    if _struct_offsets(mujoco.MjData(other)) != offsets:
-        raise RuntimeError("mjData member offsets differ between two models")
+    offsets = mjdata_offsets()
     words = offsets["userdata"] // 8 + 1
     qpos_word, ctrl_word, userdata_word = (offsets[n] // 8 for n in ("qpos", "ctrl", "userdata"))
 
@@ -359,6 +367,14 @@ def _init_userdata(userdata: np.ndarray, table: np.ndarray, gains: np.ndarray) -
     userdata[:, GAINS : GAINS + 3 * j] = gains.reshape(n, 3 * j)
 
 
+def _templates(mj_model: mujoco.MjModel, fields):
+    """(field, an array of its shape and dtype) for mjData fields; an int count is int32."""
+    data = mujoco.MjData(mj_model)
+    for f in fields:
+        value = getattr(data, f)
+        yield f, (np.zeros((), np.int32) if isinstance(value, int) else np.asarray(value))
+
+
 def run(
     mj_model: mujoco.MjModel,
     loop: Loop,
@@ -398,11 +414,8 @@ def run(
     userdata = sims.bind("userdata")
     _init_userdata(userdata, table, gains)
     warnings_before = sims.warning[..., 1].sum(axis=-1)
-    data = mujoco.MjData(mj_model)  # for the records' shapes and dtypes
-    out = {
-        f: np.zeros((n, steps, *np.shape(getattr(data, f))), np.asarray(getattr(data, f)).dtype)
-        for f in record
-    }
+    # Given to the rollout, so that a failing simulation leaves the others' records.
+    out = {f: np.zeros((n, steps, *v.shape), v.dtype) for f, v in _templates(mj_model, record)}
     failed = np.zeros(n, dtype=bool)
     previous = mujoco.get_mjcb_control(), mujoco.get_mju_user_warning()
     mujoco.set_mjcb_control(callback)

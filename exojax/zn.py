@@ -244,6 +244,19 @@ def make_joint_loop(
         n = len(kps)
         gains = np.zeros((n, len(tested), 3))
         gains[..., 0] = kps[:, None]
+        from exojax import native  # noqa: PLC0415
+
+        if native.supports(m) and native.available():
+            # The whole run in one native call; Kd = 0, so the filter's constant does not matter.
+            loop = native.Loop(qadr, np.asarray(acts), limit, qref[None], dt, 1.0, np.inf)
+            out = native.run(m, loop, gains, qpos0, np.zeros(m.nv), steps, record=("qpos",))
+            # Recorded after each step; sample k is the state before step k.
+            q = np.concatenate(
+                [np.broadcast_to(qpos0, (n, 1, m.nq)), out.records["qpos"][:, :-1]], 1
+            )
+            q = q[..., qadr].swapaxes(0, 1)
+            q[:, out.diverged] = np.nan  # failed, warned, or a command that was not finite
+            return np.einsum("ck,tnk->nct", channels, q)
         sims = batch.Batch(m, nsim=n, nthread=0)
         qpos, qvel, act, ctrl = (sims.bind(f) for f in ("qpos", "qvel", "act", "ctrl"))
         qpos[:], qvel[:], act[:], ctrl[:] = qpos0, 0.0, 0.0, 0.0
