@@ -10,10 +10,11 @@ Python between steps:
   anti-windup), in float64 and in the same order of operations, so that its ITAE equals the
   NumPy loop's to rounding (the parity test holds it to 1e-9 relative);
 - the same trapezoidal ITAE as `exojax.metrics.itae_increment`, sample k at t = k dt;
-- the divergence rule: a non-finite command or |e| above the limit marks the simulation and
-  writes NaN into its ctrl, so MuJoCo raises its bad-control warning and the rollout stops that
-  simulation (`Batch.rollout` stops a simulation whose warning counters rise); every rise of
-  the warning counters, this one or the engine's own, scores +inf.
+- the divergence rule: a non-finite command or |e| above the limit marks the simulation; at
+  its next step the callback writes NaN into its ctrl, so MuJoCo raises its bad-control warning
+  and the rollout stops that simulation (`Batch.rollout` stops a simulation whose warning
+  counters rise); every rise of the warning counters, this one or the engine's own, scores +inf
+  (the warnings are counted, not printed, during the call).
 
 Why this route: the callback is the only place inside `mj_step` where exojax's own law can run
 on MuJoCo's threads; MuJoCo's `<pid>` actuator has another law (derivative on velocity, a clamp
@@ -105,7 +106,8 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
     qpos = _carray(_as_f64_pointer(qpos_address), (int(head[5]),))
     ctrl = _carray(_as_f64_pointer(ctrl_address), (int(head[6]),))
     if ud[DIVERGED] != 0.0:
-        ctrl[int(table[HEADER + n])] = np.nan  # keeps the engine warning: the rollout stops
+        # Diverged at the previous step: NaN makes the engine warn, and the rollout stops it.
+        ctrl[int(table[HEADER + n])] = np.nan
         return
     k = int(ud[STEP])
     row = HEADER + 3 * n + min(k, nref - 1) * n
@@ -143,9 +145,8 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
             bad = True
         ctrl[int(table[HEADER + n + j])] = u if finite else 0.0
     ud[STEP] = k + 1
-    if bad:
+    if bad:  # this step runs with the law's command (a trace shows it); the next one stops
         ud[DIVERGED] = 1.0
-        ctrl[int(table[HEADER + n])] = np.nan
 
 
 def _compile_kernel():
@@ -369,7 +370,7 @@ def _init_userdata(userdata: np.ndarray, table: np.ndarray, gains: np.ndarray) -
 
 def _templates(mj_model: mujoco.MjModel, fields):
     """(field, an array of its shape and dtype) for mjData fields; an int count is int32."""
-    data = mujoco.MjData(mj_model)
+    data = mujoco.MjData(mj_model) if fields else None
     for f in fields:
         value = getattr(data, f)
         yield f, (np.zeros((), np.int32) if isinstance(value, int) else np.asarray(value))

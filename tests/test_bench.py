@@ -17,10 +17,16 @@ def test_tiny_benchmark_writes_the_results_contract(tmp_path):
     assert [(r["backend"], r["batch"]) for r in results["rows"]] == [
         ("mjx", 3),
         ("mujoco", 3),
+        ("mujoco_open_loop", 3),
         ("mujoco", 64),
+        ("mujoco_open_loop", 64),
     ]
     for row in results["rows"]:
         assert row["steps"] == 20 and row["steps_per_s"] > 0
+    for c_row, floor in zip(results["rows"][1::2], results["rows"][2::2], strict=True):
+        # The ratio of the two rows measured side by side, exojax's over the floor.
+        ratio = c_row["steps_per_s"] / floor["steps_per_s"]
+        assert c_row["open_loop_ratio"] == pytest.approx(ratio) and c_row["native_loop"]
     mjx = results["rows"][0]
     assert mjx["first_call_s"] >= mjx["wall_s"] and mjx["finite_fraction"] == 1.0
     assert results["throughput_model_options"] == ["iterations=2"]

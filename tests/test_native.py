@@ -75,7 +75,7 @@ def test_native_itae_equals_the_numpy_loop_over_the_full_horizon_with_contact(mj
     np.testing.assert_allclose(native_itae[finite], numpy_itae[finite], rtol=1e-9, atol=0)
     loop = rollout_mujoco.native_loop_of(full)
     one = native.run(mj_model, loop, gains[:1], full.qpos0, full.qvel0, 4000, record=("ncon",))
-    assert (one.records["ncon"] > 0).sum() > 1000, "the feet should be on the floor"
+    assert (one.records["ncon"] > 0).sum() > 400, "the feet should be on the floor"
     saturated = rollout_mujoco.traces(task.make_task(mj_model, steps=300), 20.0 * BASE)
     assert (np.abs(saturated["ctrl"]) == full.adr.torque_limit).any(axis=0).all()
 

@@ -1,12 +1,15 @@
 """Throughput benchmark: MJX against the C engine on the same machine, and the paper-sized tune.
 
     python -m exojax.experiments.bench --out DIR [--batches 30 256 1024 4096 16384]
-        [--cpu-batches 30 4096] [--steps 4000] [--repeats 3] [--no-tune] [--unroll U]
+        [--cpu-batches 30 4096] [--no-floor] [--steps 4000] [--repeats 3] [--no-tune] [--unroll U]
         [--precision highest|default|...] [--option NAME=VALUE ...] [--tune-backends mjx mujoco]
         [--impl jax|warp]
 
-Physics steps per second count every particle. MJX figures are taken after a warm-up call, whose
-time (compile included) is reported apart; each figure is the median of `--repeats` calls.
+Physics steps per second count every particle. Beside each C-engine row, in the same run, the
+open-loop physics floor: MuJoCo's own threaded `mujoco.rollout` of the same model, batch and
+horizon with fixed controls (`open_loop_ratio` is exojax's rollout's speed over it). MJX
+figures are taken after a warm-up call, whose time (compile included) is reported apart; each
+figure is the median of `--repeats` calls.
 Writes DIR/results.json and DIR/throughput.png.
 """
 
@@ -26,7 +29,7 @@ import time
 import numpy as np
 
 from exojax import config as cfg
-from exojax import engine_choice, rollout_mujoco
+from exojax import engine_choice, native, rollout_mujoco
 from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
 
 PAPER = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "paper.toml"
@@ -95,24 +98,83 @@ def bench_mjx(
     return rows
 
 
-def bench_mujoco(task, batches, repeats, save=lambda rows: None) -> list[dict]:
+def open_loop_controls(task) -> np.ndarray:
+    """(T, nu) controls for the physics floor: exojax's own commands for the base gains, so the
+    open-loop rollout walks the same gait with the same contacts."""
+    ctrl = np.zeros((task.steps, task.mj_model.nu))
+    ctrl[:, task.adr.actuator] = rollout_mujoco.traces(task, _BASE_GAINS)["ctrl"]
+    return ctrl
+
+
+def open_loop_floor(task, n: int, repeats: int, controls: np.ndarray) -> float:
+    """Median wall time of MuJoCo's own threaded open-loop rollout (`mujoco.rollout`) of n
+    simulations over the task's horizon, one thread a core: the physics alone, no controller."""
+    import mujoco  # noqa: PLC0415
+    from mujoco import rollout  # noqa: PLC0415
+
+    m = task.mj_model
+    data = mujoco.MjData(m)
+    data.qpos[:], data.qvel[:] = task.qpos0, task.qvel0
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    initial = np.zeros(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, data, initial, spec)
+    initial = np.tile(initial, (n, 1))
+    control = np.ascontiguousarray(np.broadcast_to(controls, (n, *controls.shape)))
+    datas = [mujoco.MjData(m) for _ in range(os.cpu_count() or 1)]
+    state = np.zeros((n, task.steps, initial.shape[1]))  # outputs reused by every repeat
+    sensordata = np.zeros((n, task.steps, m.nsensordata))
+    with rollout.Rollout(nthread=len(datas)) as pool:
+
+        def call():
+            pool.rollout(m, datas, initial, control, state=state, sensordata=sensordata)
+
+        call()  # the pool's threads start
+        return median_time(call, repeats)
+
+
+def bench_mujoco(task, batches, repeats, save=lambda rows: None, floor=True) -> list[dict]:
+    """exojax's C rollout at each batch and, beside it in the same run, the open-loop floor."""
     rows = []
+    device = f"cpu:{os.cpu_count()} threads"
+    controls = open_loop_controls(task) if floor and batches else None
     for n in batches:
         gains = particle_gains(n)
         wall = median_time(lambda g=gains: rollout_mujoco.evaluate(task, g), repeats)
         rows.append(
             {
                 "backend": "mujoco",
-                "device": f"cpu:{os.cpu_count()} threads",
+                "device": device,
                 "batch": n,
                 "steps": task.steps,
                 "wall_s": wall,
                 "steps_per_s": n * task.steps / wall,
                 "step_latency_us": wall / task.steps * 1e6,
+                "native_loop": native.supports(task.mj_model) and native.available(),
             }
         )
         save(rows)
         print(f"mujoco batch {n:6d}: {rows[-1]['steps_per_s']:12.0f} steps/s", flush=True)
+        if not floor:
+            continue
+        floor_wall = open_loop_floor(task, n, repeats, controls)
+        rows[-1]["open_loop_ratio"] = floor_wall / wall
+        rows.append(
+            {
+                "backend": "mujoco_open_loop",
+                "device": device,
+                "batch": n,
+                "steps": task.steps,
+                "wall_s": floor_wall,
+                "steps_per_s": n * task.steps / floor_wall,
+                "step_latency_us": floor_wall / task.steps * 1e6,
+            }
+        )
+        save(rows)
+        print(
+            f"open-loop floor {n:6d}: {rows[-1]['steps_per_s']:12.0f} steps/s; exojax's rollout"
+            f" at {rows[-2]['open_loop_ratio']:.2f}x of it",
+            flush=True,
+        )
     return rows
 
 
@@ -158,7 +220,7 @@ def plot(rows, path: pathlib.Path, title: str) -> None:
     from exojax import plots  # noqa: PLC0415, F401  (sets the headless backend)
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
-    for backend, marker in (("mjx", "o"), ("mujoco", "s")):
+    for backend, marker in (("mjx", "o"), ("mujoco", "s"), ("mujoco_open_loop", "^")):
         sel = sorted((r for r in rows if r["backend"] == backend), key=lambda r: r["batch"])
         if sel:
             ax.plot(
@@ -192,7 +254,18 @@ def parser() -> OneLineParser:
         nargs="*",
         help=f"MJX batch sizes (default {GPU_BATCHES}; {CPU_ONLY_BATCHES} without an accelerator)",
     )
-    p.add_argument("--cpu-batches", type=size, nargs="*", default=[30, 4096])
+    p.add_argument(
+        "--cpu-batches",
+        type=size,
+        nargs="*",
+        default=[30, 4096],
+        help="C-engine batch sizes, each timed with the open-loop floor beside it",
+    )
+    p.add_argument(
+        "--no-floor",
+        action="store_true",
+        help="leave out the open-loop physics floor (mujoco.rollout) beside the C-engine rows",
+    )
     p.add_argument(
         "--steps", type=int_at_least("--steps", 0), default=0, help="0 = the paper's (4000)"
     )
@@ -362,7 +435,7 @@ def _main(argv) -> int:
         rows += bench_mjx(
             task, args.batches, args.repeats, args.unroll, args.precision, args.impl, save
         )
-    rows += bench_mujoco(task, args.cpu_batches, args.repeats, save)
+    rows += bench_mujoco(task, args.cpu_batches, args.repeats, save, floor=not args.no_floor)
     save()
     if not args.no_tune:
 
@@ -372,7 +445,7 @@ def _main(argv) -> int:
             save()
 
         bench_tune(args.tune_backends, args.out, tune_config, save_tune)
-    if {r["backend"] for r in rows} == {"mjx", "mujoco"}:
+    if {"mjx", "mujoco"} <= {r["backend"] for r in rows}:
         try:
             entry = engine_choice.condense(result)
         except ValueError as err:  # rows too noisy to fit (tiny horizons, say): no crossover
