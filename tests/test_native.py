@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import model, native, rollout_mujoco, task, zn
+from exojax import model, native, pid, rollout_mujoco, task, zn
 from exojax.experiments.bench import particle_gains
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="the native loop does not load")
@@ -74,7 +74,8 @@ def test_native_itae_equals_the_numpy_loop_over_the_full_horizon_with_contact(mj
     assert finite[:26].all() and not finite[26:].any()
     np.testing.assert_allclose(native_itae[finite], numpy_itae[finite], rtol=1e-9, atol=0)
     loop = rollout_mujoco.native_loop_of(full)
-    one = native.run(mj_model, loop, gains[:1], full.qpos0, full.qvel0, 4000, record=("ncon",))
+    gains6 = pid.per_actuator(gains[:1])
+    one = native.run(mj_model, loop, gains6, full.qpos0, full.qvel0, 4000, record=("ncon",))
     assert (one.records["ncon"] > 0).sum() > 400, "the feet should be on the floor"
     saturated = rollout_mujoco.traces(task.make_task(mj_model, steps=300), 20.0 * BASE)
     assert (np.abs(saturated["ctrl"]) == full.adr.torque_limit).any(axis=0).all()
