@@ -128,7 +128,6 @@ def open_loop_floor(task, n: int, repeats: int, controls: np.ndarray) -> float:
         def call():
             pool.rollout(m, datas, initial, control, state=state, sensordata=sensordata)
 
-        call()  # the pool's threads start
         return median_time(call, repeats)
 
 
