@@ -90,9 +90,10 @@ def test_unstable_gain_scores_inf_on_the_native_path_and_spares_the_others(cycle
     np.testing.assert_array_equal(together[[0, 2]], alone)
 
 
-def test_warning_counters_rising_score_inf_on_both_loops(cycle_task):
+def test_warning_counters_rising_score_inf_on_both_loops(cycle_task, tmp_path, monkeypatch):
     """A simulation whose MuJoCo warnings rise (here from an infinite initial velocity) scores
     +inf on the native and the NumPy loop alike."""
+    monkeypatch.chdir(tmp_path)  # the NumPy loop's warning goes to MUJOCO_LOG.TXT there
     qvel0 = cycle_task.qvel0.copy()
     qvel0[0] = np.inf
     warned = dataclasses.replace(task.make_task(cycle_task.mj_model, steps=20), qvel0=qvel0)

@@ -5,8 +5,8 @@
         [--precision highest|default|...] [--option NAME=VALUE ...] [--tune-backends mjx mujoco]
         [--impl jax|warp]
 
-Physics steps per second count every particle. Beside each C-engine row, in the same run, the
-open-loop physics floor: MuJoCo's own threaded `mujoco.rollout` of the same model, batch and
+Physics steps per second count every particle. Beside each C-engine row, timed in turn with it,
+the open-loop physics floor: MuJoCo's own threaded `mujoco.rollout` of the same model, batch and
 horizon with fixed controls (`open_loop_ratio` is exojax's rollout's speed over it). MJX
 figures are taken after a warm-up call, whose time (compile included) is reported apart; each
 figure is the median of `--repeats` calls.
@@ -16,6 +16,7 @@ Writes DIR/results.json and DIR/throughput.png.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
@@ -106,9 +107,10 @@ def open_loop_controls(task) -> np.ndarray:
     return ctrl
 
 
-def open_loop_floor(task, n: int, repeats: int, controls: np.ndarray) -> float:
-    """Median wall time of MuJoCo's own threaded open-loop rollout (`mujoco.rollout`) of n
-    simulations over the task's horizon, one thread a core: the physics alone, no controller."""
+@contextlib.contextmanager
+def open_loop_rollout(task, n: int, controls: np.ndarray):
+    """A call running MuJoCo's own threaded open-loop rollout (`mujoco.rollout`) of n simulations
+    over the task's horizon, one thread a core: the physics alone, no controller."""
     import mujoco  # noqa: PLC0415
     from mujoco import rollout  # noqa: PLC0415
 
@@ -121,59 +123,65 @@ def open_loop_floor(task, n: int, repeats: int, controls: np.ndarray) -> float:
     initial = np.tile(initial, (n, 1))
     control = np.ascontiguousarray(np.broadcast_to(controls, (n, *controls.shape)))
     datas = [mujoco.MjData(m) for _ in range(os.cpu_count() or 1)]
-    state = np.zeros((n, task.steps, initial.shape[1]))  # outputs reused by every repeat
+    state = np.zeros((n, task.steps, initial.shape[1]))  # outputs reused by every call
     sensordata = np.zeros((n, task.steps, m.nsensordata))
     with rollout.Rollout(nthread=len(datas)) as pool:
+        yield lambda: pool.rollout(m, datas, initial, control, state=state, sensordata=sensordata)
 
-        def call():
-            pool.rollout(m, datas, initial, control, state=state, sensordata=sensordata)
 
-        return median_time(call, repeats)
+def interleaved_medians(calls, repeats: int) -> list[float]:
+    """Median wall time of each call, timed in turn (a, b, a, b, ...): on a machine whose speed
+    wanders (other work on its cores) both see the same spells, so their ratio holds."""
+    times = [[] for _ in calls]
+    for _ in range(repeats):
+        for call, record in zip(calls, times, strict=True):
+            start = time.perf_counter()
+            call()
+            record.append(time.perf_counter() - start)
+    return [statistics.median(t) for t in times]
+
+
+def _c_row(backend, device, n, steps, wall) -> dict:
+    return {
+        "backend": backend,
+        "device": device,
+        "batch": n,
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": n * steps / wall,
+        "step_latency_us": wall / steps * 1e6,
+    }
 
 
 def bench_mujoco(task, batches, repeats, save=lambda rows: None, floor=True) -> list[dict]:
-    """exojax's C rollout at each batch and, beside it in the same run, the open-loop floor."""
+    """exojax's C rollout at each batch and, timed in turn with it, the open-loop floor."""
     rows = []
     device = f"cpu:{os.cpu_count()} threads"
     controls = open_loop_controls(task) if floor and batches else None
+    loaded = native.supports(task.mj_model) and native.available()  # compiled before any timing
     for n in batches:
         gains = particle_gains(n)
-        wall = median_time(lambda g=gains: rollout_mujoco.evaluate(task, g), repeats)
-        rows.append(
-            {
-                "backend": "mujoco",
-                "device": device,
-                "batch": n,
-                "steps": task.steps,
-                "wall_s": wall,
-                "steps_per_s": n * task.steps / wall,
-                "step_latency_us": wall / task.steps * 1e6,
-                "native_loop": native.supports(task.mj_model) and native.available(),
-            }
-        )
-        save(rows)
+
+        def evaluate(g=gains):
+            rollout_mujoco.evaluate(task, g)
+
+        if floor:
+            with open_loop_rollout(task, n, controls) as open_loop:
+                wall, floor_wall = interleaved_medians([evaluate, open_loop], repeats)
+        else:
+            wall = median_time(evaluate, repeats)
+        rows.append(_c_row("mujoco", device, n, task.steps, wall))
+        rows[-1]["native_loop"] = loaded
         print(f"mujoco batch {n:6d}: {rows[-1]['steps_per_s']:12.0f} steps/s", flush=True)
-        if not floor:
-            continue
-        floor_wall = open_loop_floor(task, n, repeats, controls)
-        rows[-1]["open_loop_ratio"] = floor_wall / wall
-        rows.append(
-            {
-                "backend": "mujoco_open_loop",
-                "device": device,
-                "batch": n,
-                "steps": task.steps,
-                "wall_s": floor_wall,
-                "steps_per_s": n * task.steps / floor_wall,
-                "step_latency_us": floor_wall / task.steps * 1e6,
-            }
-        )
+        if floor:
+            rows[-1]["open_loop_ratio"] = floor_wall / wall
+            rows.append(_c_row("mujoco_open_loop", device, n, task.steps, floor_wall))
+            print(
+                f"open-loop floor {n:6d}: {rows[-1]['steps_per_s']:12.0f} steps/s; exojax's"
+                f" rollout at {rows[-2]['open_loop_ratio']:.2f}x of it",
+                flush=True,
+            )
         save(rows)
-        print(
-            f"open-loop floor {n:6d}: {rows[-1]['steps_per_s']:12.0f} steps/s; exojax's rollout"
-            f" at {rows[-2]['open_loop_ratio']:.2f}x of it",
-            flush=True,
-        )
     return rows
 
 
