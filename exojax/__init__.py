@@ -2,10 +2,39 @@
 
 The swarm scores every particle's gains on the multibody model itself, with MuJoCo MJX on an
 accelerator and the MuJoCo C engine as its twin on CPUs.
+
+For notebooks (see `exojax.api`)::
+
+    result = exojax.tune("experiments/quick.toml")
+    metrics = exojax.evaluate(result, "experiments/quick.toml")
+
+`import exojax` stays light: jax and MuJoCo load only when a tune or an evaluation runs. The
+driver and the evaluation themselves are the modules `exojax.tuning` and `exojax.evaluation`.
 """
+
+import importlib
 
 __version__ = "0.1.0"
 
 JOINT_KINDS = ("hip", "knee", "ankle")
 JOINT_NAMES = ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r")
 GAIN_NAMES = ("kp", "ki", "kd")
+
+# Names a notebook reaches from the package, and the module each is imported from on first use.
+_LAZY = {
+    "tune": "exojax.api",
+    "evaluate": "exojax.api",
+    "Result": "exojax.api",
+    "Metrics": "exojax.api",
+    "GainSet": "exojax.gainset",
+}
+
+
+def __getattr__(name: str):
+    if name not in _LAZY:
+        raise AttributeError(f"module 'exojax' has no attribute {name!r}")
+    return getattr(importlib.import_module(_LAZY[name]), name)
+
+
+def __dir__():
+    return sorted([*globals(), *_LAZY])

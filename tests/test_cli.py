@@ -156,6 +156,9 @@ def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
         (["--frobnicate"], "unrecognized arguments"),
         ([], "already holds a run"),
         (["--resume", "--force"], "contradict"),
+        (["--height", "3.0", "--force"], "subject.height 3.0 m is outside the supported range"),
+        (["--mass", "heavy", "--force"], "--mass must be a number"),
+        (["--height", "-1.7", "--force"], "--height must be a positive number"),
     ],
 )
 def test_tune_bad_arguments_leave_run_untouched(tmp_path, capsys, extra, expect):
@@ -232,3 +235,71 @@ def test_warp_without_warp_lang_is_one_line_and_leaves_run_untouched(tmp_path, c
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 3 and all("pip install warp-lang" in line for line in err), err
     assert not (tmp_path / "b" / "results.json").exists()
+
+
+def test_evaluate_without_a_config_is_refused(tmp_path, capsys):
+    """A gains file with no config.json beside it and no --config is refused with one line and
+    exit 2, instead of silently running the default configuration; nothing is written."""
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    line = _one_line_exit_2(
+        capsys, ["evaluate", "--gains", str(gains), "--out", str(tmp_path / "o")]
+    )
+    assert "no config.json beside" in line and "--config" in line
+    assert not (tmp_path / "o").exists()
+
+
+def test_diverged_evaluation_says_so_and_exits_1(tmp_path, capsys):
+    """An evaluation whose rollout diverges (here: any error beyond 1e-9 rad counts) says so on
+    stdout and exits 1, its metrics marked diverged."""
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    strict = _write(tmp_path / "strict.toml", "[run]\nsteps = 50\n[control]\nmax_error = 1e-9\n")
+    out = tmp_path / "ev"
+    code = cli.main(["evaluate", "--gains", str(gains), "--config", str(strict), "--out", str(out)])
+    stdout = capsys.readouterr().out
+    assert code == 1
+    assert stdout.startswith("diverged")
+    assert json.loads((out / "metrics.json").read_text())["diverged"] is True
+
+
+def test_evaluate_reads_a_gains_yaml_of_the_former_form(tmp_path):
+    """A gains.yaml as earlier versions wrote it (joint_trajectory_controller {p, i, d}) is read
+    by `evaluate --gains` as the shared set it holds."""
+    import yaml
+
+    joints = {
+        f"{kind}_{side}": {"p": g["kp"], "i": g["ki"], "d": g["kd"]}
+        for side in ("l", "r")
+        for kind, g in GOOD_GAINS["gains"].items()
+    }
+    path = _write(
+        tmp_path / "gains.yaml",
+        yaml.safe_dump({"joint_trajectory_controller": {"ros__parameters": {"gains": joints}}}),
+    )
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--gains", str(path), "--config", str(QUICK), "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert json.loads((out / "metrics.json").read_text())["gains"] == GOOD_GAINS["gains"]
+
+
+def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
+    """--height and --mass replace the config's subject: the run's config.json records them, and
+    an evaluation with them differs from one of the default subject."""
+    short = _write(
+        tmp_path / "short.toml", "[run]\nsteps = 30\n[swarm]\nparticles = 2\niterations = 1\n"
+    )
+    run = tmp_path / "run"
+    args = ["tune", "--config", str(short), "--out", str(run), "--backend", "mujoco"]
+    assert cli.main([*args, "--height", "1.6", "--mass", "55"]) == 0
+    # Off a terminal the progress of Z-N and of the iterations is plain lines on stderr.
+    err = capsys.readouterr().err
+    assert "Z-N: 3/3 (100 %)" in err and "tune (best ITAE): 1/1 (100 %)" in err, err
+    subject = json.loads((run / "config.json").read_text())["subject"]
+    assert subject == {"height": 1.6, "mass": 55.0}
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    totals = []
+    for extra in ([], ["--height", "1.9", "--mass", "100"]):
+        out = tmp_path / f"ev{len(totals)}"
+        argv = ["evaluate", "--gains", str(gains), "--config", str(short), "--out", str(out)]
+        assert cli.main([*argv, *extra]) == 0
+        totals.append(json.loads((out / "metrics.json").read_text())["itae"]["total"])
+    assert totals[0] != totals[1]

@@ -6,7 +6,7 @@
 One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run
 K seeds each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms
 from the same particles, so each seed is a paired comparison. Every final gain set (and Z-N's)
-is then re-simulated over the full horizon with `exojax.evaluate.simulate` on the C engine, the
+is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
 function `python -m exojax evaluate` runs, and only those numbers enter the report: the paper's
 Table 3 (gains) and Table 5 (max and mean error, RMSE, R^2 per joint, plus ITAE, peak torque and
 the ankle point's error in m) as mean +- sd over seeds (sd with ddof = 1; Z-N has one gain set).
@@ -41,11 +41,11 @@ import numpy as np
 
 from exojax.args import OneLineParser, UsageError, positive_int
 from exojax.experiments.report import (
-    KINDS,
     LABELS,
     METHODS,
     largest_relative_gap,
     median_seed,
+    names_of,
     report_markdown,
     stats,
     summarize,
@@ -63,48 +63,40 @@ def _say(message: str) -> None:
     print(f"[compare] {message}", flush=True)
 
 
-def _progress(name: str):
-
-    def callback(k, total, best, seconds):
-        if k == total or k % max(1, total // 10) == 0:
-            bests = " ".join(f"{n} {v:.4g}" for n, v in best.items())
-            _say(f"{name}: {k}/{total}  best ITAE {bests}  ({seconds:.2f} s/iteration)")
-
-    return callback
-
-
-def _tune(config, run_dir: pathlib.Path, zn_result: dict, name: str) -> dict:
+def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
     """result.json of one tune: read back where finished, resumed where started, else run."""
-    from exojax import tune  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
-    if (run_dir / "result.json").exists():
-        stored = json.loads((run_dir / "config.json").read_text())
-        from exojax import config as cfg  # noqa: PLC0415
-        from exojax import run_dir as rd  # noqa: PLC0415
+    if (path / "result.json").exists():
+        stored = json.loads((path / "config.json").read_text())
+        from exojax import run_dir  # noqa: PLC0415
 
         # The engine aside: an `auto` comparison pins the engine it chose into each run.
-        if rd.without_backend(stored) != rd.without_backend(
-            json.loads(json.dumps(cfg.to_dict(config)))
-        ):
-            raise CompareError(f"{run_dir} was run with another configuration: use --force")
+        if not run_dir.matches(stored, config):
+            raise CompareError(f"{path} was run with another configuration: use --force")
         _say(f"{name}: finished earlier, read back")
-        return json.loads((run_dir / "result.json").read_text())
-    resume = (run_dir / "config.json").exists()
+        return json.loads((path / "result.json").read_text())
+    resume = (path / "config.json").exists()
     _say(f"{name}: {'resuming' if resume else 'tuning'}")
-    return tune.run(config, run_dir, resume=resume, progress=_progress(name), zn_result=zn_result)
+    from exojax import progress  # noqa: PLC0415
+
+    return tuning.run(
+        config, path, resume=resume, progress=progress.iterations(name), zn_result=zn_result
+    )
 
 
-def _verify(config, gains: np.ndarray, eval_dir: pathlib.Path) -> dict:
-    """The C engine's metrics for gains (3, 3), written as `python -m exojax evaluate` does."""
-    from exojax import evaluate  # noqa: PLC0415
+def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
+    """The C engine's metrics for a gain set (its table form), written as `python -m exojax
+    evaluate` does."""
+    from exojax import (  # noqa: PLC0415
+        api,
+        evaluation,  # noqa: PLC0415
+        gainset,
+    )
 
-    report, traces = evaluate.simulate(config, gains, "mujoco")
-    evaluate.write(eval_dir, report, traces, gains)
-    return report
-
-
-def _gains_array(gains: dict) -> np.ndarray:
-    return np.array([[gains[k][g] for g in ("kp", "ki", "kd")] for k in KINDS], dtype=float)
+    metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
+    evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
+    return metrics.data
 
 
 def _load_traces(path: pathlib.Path) -> dict:
@@ -136,13 +128,13 @@ def compare(
 ) -> dict:
     """Run the comparison into `out` (prepared by the caller); returns results.json's content."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import plots, tune, zn  # noqa: PLC0415
+    from exojax import gainset, plots, progress, tuning, zn  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     # One engine for every run of the comparison, chosen once for the batch of one tune.
     task = cfg.build_task(config)
-    backend = tune.choose_backend(config, task.steps).backend
+    backend = tuning.choose_backend(config, task.steps).backend
     config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
@@ -167,7 +159,7 @@ def compare(
         zn_s = stage["wall_s"]
     else:
         _say("Z-N stage")
-        zn_result = zn.run_zn(task.mj_model, config.zn)
+        zn_result = zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
         zn_s = time.perf_counter() - tick
         (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
         (out / "zn_wall.json").write_text(
@@ -200,9 +192,12 @@ def compare(
     tick = time.perf_counter()
     gains_dir = out / "gains"
     gains_dir.mkdir(exist_ok=True)
-    zn_gains = zn.zn_array(zn_result)
-    results_of["zn"].append({"seed": None, "gains": tune.gains_dict(zn_gains)})
+    # Z-N is per joint kind; with the sides tuned apart its gains are those of both sides.
+    zn_gains = gainset.GainSet(zn.zn_array(zn_result))
+    zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides))
+    results_of["zn"].append({"seed": None, "gains": zn_gains.to_dict()})
     gains_files = {m: [] for m in METHODS}
+    evaluations = progress.Progress(sum(map(len, results_of.values())), "evaluate")
     for method in METHODS:
         for run in results_of[method]:
             name = method if run["seed"] is None else f"{method}_seed{run['seed']}"
@@ -211,13 +206,15 @@ def compare(
                 json.dumps({"method": method, "seed": run["seed"], "gains": run["gains"]}, indent=2)
                 + "\n"
             )
-            run["metrics"] = _verify(config, _gains_array(run["gains"]), out / "eval" / name)
+            run["metrics"] = _verify(config, run["gains"], out / "eval" / name)
             # Paths relative to the comparison directory, so it can move.
             run["gains_file"] = f"gains/{name}.json"
             run["eval_dir"] = f"eval/{name}"
             gains_files[method].append(run["gains_file"])
             if "tune_itae" in run:
                 tune_itae.append((run["tune_itae"], run["metrics"]["itae"]))
+            evaluations.update(sum(map(len, gains_files.values())), last=name)
+    evaluations.close()
     gap = largest_relative_gap(tune_itae)
 
     summary = summarize(results_of)
@@ -267,9 +264,10 @@ def compare(
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.node()})",
         "backend": backend,
-        "device": tune.device_name(backend),
+        "device": tuning.device_name(backend),
         "verify_backend": "mujoco",
         "mode": config.run.mode,
+        "sides": config.run.sides,
         "iterations": config.swarm.iterations,
         "particles": config.swarm.particles,
         "seeds": seeds,
@@ -362,11 +360,12 @@ def main(argv: list[str] | None = None) -> int:
         print("exojax compare: interrupted (continue with --resume)", file=sys.stderr)
         return 130
     impr = results["summary"]["improvement_mean_error_pct"]
+    names = names_of(results["summary"])
     _say(
         "APSO mean error below PSO by "
-        + ", ".join(f"{k} {impr['apso_vs_pso'][k]:.1f} %" for k in KINDS)
+        + ", ".join(f"{k} {impr['apso_vs_pso'][k]:.1f} %" for k in names)
         + "; below Z-N by "
-        + ", ".join(f"{k} {impr['apso_vs_zn'][k]:.1f} %" for k in KINDS)
+        + ", ".join(f"{k} {impr['apso_vs_zn'][k]:.1f} %" for k in names)
     )
     _say(f"wrote {args.out}/report.md and results.json")
     return 0

@@ -1,0 +1,68 @@
+"""Re-simulate one gain set and report its metrics and traces (`python -m exojax evaluate`).
+
+A shared gain set (3 joint kinds) is reported per kind, left and right pooled as the objective
+pools them; a separate one (6 joints) per joint. Gains are read and checked by `exojax.gainset`.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+
+from exojax import JOINT_NAMES, gainset, metrics, rollout_mujoco
+from exojax.config import Config, build_task
+
+
+def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict]:
+    """(metrics, traces) of one gain set over the configured horizon.
+
+    Args:
+        config: the run's configuration (model, gait, horizon, controller).
+        gains: a `GainSet`, or an array (3, 3) or (6, 3).
+        backend: "mujoco" (the C engine) or "mjx".
+
+    Returns:
+        metrics.json's content (per joint kind, or per joint for a separate set, ITAE with its
+        "total", "diverged": true where the rollout diverged) and the traces.
+    """
+    gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
+    task = build_task(config)
+    if backend == "mjx":
+        from exojax import rollout_mjx  # noqa: PLC0415
+
+        tr = rollout_mjx.traces(task, gain_set.values)
+    else:
+        tr = rollout_mujoco.traces(task, gain_set.values)
+    point = rollout_mujoco.ankle_point_error(task, tr["q"])
+    separate = gain_set.sides == "separate"
+    report = metrics.trace_metrics(tr["t"], tr["qref"], tr["q"], tr["tau"], point, separate)
+    report["itae"]["total"] = float(sum(report["itae"][k] for k in gain_set.names))
+    if not np.all(np.isfinite(tr["itae"])):
+        report["diverged"] = True
+    if separate:
+        report["sides"] = "separate"
+    report["backend"] = backend
+    report["steps"] = int(task.steps)
+    report["dt"] = task.dt
+    return report, tr
+
+
+def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
+    """metrics.json (the report and the gains) and traces.npz into `out`."""
+    gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
+    out.mkdir(parents=True, exist_ok=True)
+    report = dict(report, gains=gain_set.to_dict())
+    (out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n")
+    np.savez(
+        out / "traces.npz",
+        t=tr["t"],
+        qref=tr["qref"],
+        q=tr["q"],
+        ctrl=tr["ctrl"],
+        tau=tr["tau"],
+        joint_names=np.array(JOINT_NAMES),
+        qpos0=tr["qpos0"],
+        qvel0=tr["qvel0"],
+    )

@@ -1,0 +1,394 @@
+"""The tuning driver: Ziegler-Nichols, then K swarm iterations, checkpointed every iteration.
+
+A jitted iteration (evaluate every particle, then update the swarm) inside a plain Python loop
+that checkpoints, records history and reports progress between iterations. On `mjx` the rollout
+and the update are one jitted call; on `mujoco` the C engine scores the particles and the jitted
+update runs on the host. `auto` takes the engine `exojax.engine_choice` predicts to finish first;
+the run directory's files and refusals are `exojax.run_dir`'s.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import pathlib
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from exojax import (
+    JOINT_KINDS,
+    JOINT_NAMES,
+    checkpoint,
+    engine_choice,
+    gainset,
+    metrics,
+    rollout_mujoco,
+    run_dir,
+    swarm,
+    zn,
+)
+from exojax import config as cfg
+from exojax.task import Task
+
+# Measured throughput per accelerator, condensed from benchmarks/results.json.
+THROUGHPUT = pathlib.Path(__file__).with_name("throughput.json")
+
+
+def accelerator_present() -> bool:
+    return jax.default_backend() != "cpu"
+
+
+def rollouts_per_iteration(mode: str, particles: int, groups: int = 3) -> int:
+    """The batch of one iteration: every particle's rollout and the swarms' bests together; a
+    cooperative run rolls each of its `groups` swarms' particles out apart."""
+    return (groups if mode == "cooperative" else 1) * particles + 1
+
+
+def throughput_table() -> dict:
+    """Measured throughput per accelerator (see `exojax.engine_choice`); {} if none is kept."""
+    return json.loads(THROUGHPUT.read_text()) if THROUGHPUT.exists() else {}
+
+
+def choose_backend(
+    config: cfg.Config, steps: int, started_on: str | None = None
+) -> engine_choice.Choice:
+    """The engine to tune on: the one asked for, the one a resumed run started on, or for `auto`
+    the one predicted to finish the run's iterations (of `steps` each) first on this machine."""
+    asked = config.run.backend
+    if asked != "auto":
+        return engine_choice.Choice(asked, "asked for", {})
+    if started_on is not None:
+        # A resumed run stays on its engine: float32 MJX and the float64 C engine take
+        # different paths, and only the same engine ends where the run would have.
+        return engine_choice.Choice(started_on, "the run was started on it", {})
+    impl = config.run.mjx_impl
+    accelerator = device_name("mjx") if accelerator_present() else None
+    return engine_choice.choose(
+        engine_choice.figures_of(throughput_table(), impl),
+        None if accelerator is None else engine_choice.table_key(accelerator, impl),
+        rollouts_per_iteration(
+            config.run.mode, config.swarm.particles, gainset.groups_of(config.run.sides)
+        ),
+        steps,
+        config.swarm.iterations,
+        os.cpu_count() or 1,
+    )
+
+
+def device_name(backend: str) -> str:
+    if backend == "mjx":
+        d = jax.devices()[0]
+        return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
+    return f"cpu:{os.cpu_count()} cores (MuJoCo C engine)"
+
+
+def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callable, Callable]:
+    """`(iteration(state, key) -> (state, key, itae), score(state, gain sets (n, K, 3)) -> (n, K))`.
+
+    Every iteration also rolls out the swarms' current bests together (the last row of its
+    ITAE): in per-joint mode those bests were each scored beside other swarms' particles, never
+    beside each other, and this is the only score of the set that will be used.
+    """
+    mode, swarm_config = config.run.mode, config.swarm
+    key_score = jax.random.key(0)  # unused by the scores: the update's draws are discarded
+    if backend == "mjx":
+        from exojax import rollout_mjx  # noqa: PLC0415  (MJX loads only where it runs)
+
+        groups = gainset.groups_of(config.run.sides)
+        batch = rollouts_per_iteration(mode, swarm_config.particles, groups)
+        device = rollout_mjx.put(task, config.run.mjx_impl, batch)
+        rollout = jax.vmap(rollout_mjx.make_rollout(task), in_axes=(None, 0))
+
+        @jax.jit
+        def fused(device, state, key):
+            key, key_update = jax.random.split(key)
+            gains = swarm.to_gains(state.position, mode, state.global_position)
+            combined = swarm.best_set(state.global_position, mode)
+            itae = rollout(device, jnp.concatenate([gains, combined[None]]))
+            fitness = swarm.to_fitness(itae[:-1], mode)
+            return swarm.update(key_update, state, fitness, swarm_config), key, itae
+
+        # Arrays made on the host are uncommitted, the iteration's outputs committed to the
+        # device, and jit compiles once for each: committing every input up front keeps the
+        # whole run to one compiled program.
+        target = jax.devices()[0]
+
+        def iteration(state, key):
+            return fused(device, *jax.device_put((state, key), target))
+
+        def score(state, gain_sets):
+            # Each set runs through the compiled iteration as a swarm whose every rollout is that
+            # set (same shapes, so no second program is built); the update's draws are unused.
+            out = []
+            for gains in gain_sets:
+                position, center = swarm.uniform_position(
+                    jnp.asarray(gains, jnp.float32), mode, swarm_config.particles
+                )
+                state = state._replace(position=position, global_position=center)
+                out.append(np.asarray(iteration(state, key_score)[2][0]))
+            return np.stack(out)
+
+        return iteration, score
+
+    update = jax.jit(functools.partial(swarm.update, config=swarm_config))
+
+    def host(state, key):
+        key, key_update = jax.random.split(key)
+        gains = swarm.to_gains(state.position, mode, state.global_position)
+        combined = swarm.best_set(state.global_position, mode)
+        gains = np.asarray(jnp.concatenate([gains, combined[None]]), float)
+        itae = rollout_mujoco.evaluate(task, gains)
+        fitness = swarm.to_fitness(jnp.asarray(itae[:-1], jnp.float32), mode)
+        return update(key_update, state, fitness), key, itae
+
+    return host, lambda state, gains: rollout_mujoco.evaluate(task, np.asarray(gains, float))
+
+
+def best_gains(state: swarm.SwarmState, mode: str) -> np.ndarray:
+    """The global best of every swarm as one gain set (K, 3)."""
+    return np.asarray(swarm.best_set(state.global_position, mode), dtype=float)
+
+
+def swarm_names(mode: str, groups: int = 3) -> tuple[str, ...]:
+    """History's name of each swarm: one per joint kind (3) or joint (6), or "total" for one."""
+    return ("total",) if mode == "joint" else gainset.group_names(groups)
+
+
+def controller(task: Task) -> dict:
+    """The controller the gains were tuned in, beyond the gains: what a robot must reproduce."""
+    return {
+        "control_period_s": task.dt,
+        "derivative_tau_s": task.control.derivative_tau,
+        "antiwindup": "conditional_integration",
+        "torque_limit_nm": dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)),
+    }
+
+
+class _Loop:
+    """What the iterations carry and every checkpoint holds: the swarms, the key, the best set
+    rolled out together, and the history (saved beside the checkpoint)."""
+
+    def __init__(self, config: cfg.Config, zn_gains: np.ndarray):
+        mode, groups = config.run.mode, len(zn_gains)
+        key = jax.random.key(config.run.seed)
+        key, key_init = jax.random.split(key)
+        center = jnp.asarray(swarm.swarm_center(jnp.asarray(zn_gains, jnp.float32), mode))
+        self.state = swarm.init(key_init, center, config.swarm)
+        self.key = key
+        # The lowest-total gain set yet rolled out as one set (the first is Z-N itself).
+        # float64 whatever the engine, so that a restored record compares as the live one did.
+        self.combined = {"gains": np.asarray(zn_gains, np.float32), "itae": np.full(groups, np.inf)}
+        self.names = swarm_names(mode, groups)
+        self.history = {
+            "best": {n: [] for n in self.names},
+            "combined": [],
+            "w": [],
+            "c1": [],
+            "c2": [],
+            "iteration_s": [],
+            "elapsed_s": [],
+        }
+
+    def snapshot(self) -> dict:
+        return {
+            "swarm": self.state,
+            "key": checkpoint.key_data(self.key),
+            "combined": self.combined,
+        }
+
+    def restore(self, checkpoints: checkpoint.Checkpoints) -> int:
+        """Take the last checkpoint's state, if there is one; the first iteration left to run."""
+        last = checkpoints.latest()
+        if last is None:
+            return 0
+        restored, self.history = checkpoints.restore(last, self.snapshot())
+        self.state = swarm.SwarmState(*restored["swarm"])
+        self.key = jax.random.wrap_key_data(jnp.asarray(restored["key"]))
+        self.combined = {k: np.asarray(v) for k, v in restored["combined"].items()}
+        return last + 1
+
+    def record(self, k: int, config: cfg.Config, positions_before, together, seconds, elapsed):
+        """Iteration k's history: the swarms' bests, the best set rolled out together, w c1 c2."""
+        if together.sum() < self.combined["itae"].sum():
+            bests = np.asarray(swarm.best_set(positions_before, config.run.mode), np.float32)
+            self.combined = {"gains": bests, "itae": together}
+        history = self.history
+        history["combined"].append(float(self.combined["itae"].sum()))
+        best = dict(zip(self.names, map(float, np.asarray(self.state.global_fitness)), strict=True))
+        for n in self.names:
+            history["best"][n].append(best[n])
+        for name, schedule in zip(("w", "c1", "c2"), swarm.schedules(config.swarm), strict=True):
+            history[name].append(float(schedule(k)))
+        history["iteration_s"].append(seconds)
+        history["elapsed_s"].append(elapsed)
+        return best
+
+
+def run(
+    config: cfg.Config,
+    out: pathlib.Path,
+    resume: bool = False,
+    force: bool = False,
+    progress: Callable[[int, int, dict, float], None] | None = None,
+    stop_after: int | None = None,
+    zn_result: dict | None = None,
+    zn_progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """Tune, writing the run directory; returns result.json's content.
+
+    Stages: prepare (refusals, the engine, the run directory), seed (Z-N, the swarms), iterate
+    (checkpointed every iteration) and finish (re-score the candidates, write the outputs).
+
+    Args:
+        stop_after: end (as if killed) after this many iterations of this invocation: for tests.
+        zn_result: a Z-N result to seed from (as `zn.run_zn` returns it), so that several runs
+            share one Z-N stage; None runs the stage (or reads the run's zn.json on resume).
+        progress: called after every iteration with (k, K, best ITAE per swarm, seconds).
+        zn_progress: called by the Z-N stage after each joint kind (see `zn.run_zn`).
+    """
+    out = pathlib.Path(out)
+    task, choice = _prepare(config, out, resume, force)
+    started = time.perf_counter()
+    zn_result = _zn_stage(out, task, config, zn_result, zn_progress)
+    # Z-N is per joint kind: with the sides apart, its gains seed both sides.
+    zn_gains = gainset.GainSet(zn.zn_array(zn_result))
+    zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
+    loop = _Loop(config, zn_gains)
+    iteration, score = make_iteration(task, config, choice.backend)
+    checkpoints = checkpoint.Checkpoints(out / "checkpoints")
+    try:
+        start = loop.restore(checkpoints)
+        # Time spent by earlier invocations of a resumed run (the pause between is not counted).
+        elapsed = loop.history["elapsed_s"]
+        earlier = elapsed[-1] if elapsed else 0.0
+        origin = started - earlier
+        finished = _iterate(
+            loop,
+            iteration,
+            checkpoints,
+            config,
+            choice.backend,
+            start,
+            stop_after,
+            progress,
+            origin,
+        )
+    finally:
+        checkpoints.close()
+    if not finished:  # stop_after: end as if killed here
+        return {}
+    wall_s = time.perf_counter() - origin
+    return _finish(out, loop, score, config, task, choice, zn_gains, zn_result, wall_s)
+
+
+def _prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
+    """Refuse what cannot run before a file is written; the task, the engine, the directory."""
+    run_dir.check(out, resume, force)
+    task = cfg.build_task(config)
+    zn.plans(task.mj_model, config.zn)  # Z-N's settings checked on the model before any write
+    choice = choose_backend(config, task.steps, run_dir.started_backend(out) if resume else None)
+    if choice.backend == "mjx":
+        cfg.require_mjx_impl(config.run.mjx_impl)
+    run_dir.prepare(out, config, choice, resume, force)
+    return task, choice
+
+
+def _zn_stage(out: pathlib.Path, task: Task, config: cfg.Config, zn_result, progress) -> dict:
+    """The run's Z-N result: its zn.json where it has one, else the one given, else computed."""
+    if (out / "zn.json").exists():
+        return json.loads((out / "zn.json").read_text())
+    zn_result = zn_result or zn.run_zn(task.mj_model, config.zn, progress=progress)
+    (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
+    return zn_result
+
+
+def _iterate(
+    loop, iteration, checkpoints, config, backend, start, stop_after, progress, origin
+) -> bool:
+    """Iterations `start` .. K - 1, checkpointed; False where `stop_after` ended them first.
+
+    `origin` is the perf_counter at which the run's first invocation would have started, so
+    that history's elapsed time adds up across a resume.
+    """
+    total = config.swarm.iterations
+    last = total if stop_after is None else min(total, start + stop_after)
+
+    def launch(k, state, key):
+        # The bests fed to iteration k (on the device, not waited for) and its outputs.
+        return (state.global_position, iteration(state, key)) if k < last else None
+
+    # On MJX iteration k+1 is queued on the device before iteration k's results are read back
+    # and checkpointed: JAX dispatches asynchronously, so this host work overlaps the device's
+    # next rollout instead of stalling it. The C engine's iteration runs where it is called, so
+    # there it comes after the checkpoint (a kill loses no finished iteration).
+    ahead = backend == "mjx"
+    tick = time.perf_counter()
+    pending = launch(start, loop.state, loop.key)
+    for k in range(start, total):
+        if pending is None:
+            return False
+        positions_before, (loop.state, loop.key, itae) = pending
+        if ahead:
+            pending = launch(k + 1, loop.state, loop.key)
+        together = np.asarray(itae[-1], np.float64)  # waits for iteration k
+        # Wall time between iterations' completions: what an iteration costs the run.
+        now = time.perf_counter()
+        seconds, tick = now - tick, now
+        best = loop.record(k, config, positions_before, together, seconds, now - origin)
+        checkpoints.save(k, loop.snapshot(), loop.history)
+        if progress is not None:  # (k, K, best per swarm, seconds this iteration)
+            progress(k + 1, total, best, seconds)
+        if not ahead:
+            pending = launch(k + 1, loop.state, loop.key)
+    return True
+
+
+def _finish(out, loop, score, config, task, choice, zn_gains, zn_result, wall_s) -> dict:
+    """The result: the better (in total ITAE) of the swarms' final bests, whose last update no
+    rollout has seen together, and the best set that was rolled out together; both, and Z-N,
+    are re-scored here so that result.json holds the chosen set's own figures."""
+    final = best_gains(loop.state, config.run.mode)
+    candidates = [final, np.asarray(loop.combined["gains"], float), zn_gains]
+    itae = score(loop.state, candidates)
+    chosen = int(np.argmin(itae[:2].sum(axis=1)))
+    result = make_result(
+        config, choice.backend, candidates[chosen], itae[chosen], itae[2], zn_result, wall_s
+    )
+    result["final_set"] = ("swarm bests", "best rolled out together")[chosen]
+    result["backend_why"] = choice.reason
+    result["controller"] = controller(task)
+    run_dir.write(out, result, loop.history)
+    return result
+
+
+def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dict:
+    """result.json's content. Shared sides: gains and ITAE by joint kind (the contract's keys);
+    separate sides: by joint, with `"sides": "separate"`. Z-N is by kind either way, its ITAE
+    there summed over the legs."""
+    zn_itae = np.asarray(zn_itae, float)
+    zn_by_kind = metrics.per_kind(zn_itae) if len(zn_itae) == 6 else zn_itae
+    result = {
+        "method": config.swarm.method,
+        "mode": config.run.mode,
+        "backend": backend,
+        "device": device_name(backend),
+        "gains": gainset.from_array(tuned).to_dict(),
+        "itae": gainset.named(itae, total=True),
+        "zn": {
+            kind: dict(zn_result[kind], itae=float(zn_by_kind[i]))
+            for i, kind in enumerate(JOINT_KINDS)
+        },
+        "zn_itae": gainset.named(zn_itae, total=True),
+        "iterations": config.swarm.iterations,
+        "particles": config.swarm.particles,
+        "seed": config.run.seed,
+        "wall_s": wall_s,
+    }
+    if config.run.sides == "separate":
+        result["sides"] = "separate"
+    return result
