@@ -63,7 +63,7 @@ def test_native_itae_equals_the_numpy_loop_over_the_full_horizon_with_contact(mj
             particle_gains(24, seed=3),
             [20.0 * BASE, 50.0 * BASE],  # saturated most of the time
             [UNSTABLE, np.full((3, 3), np.nan), 5.0 * UNSTABLE],
-            [BASE * [[1.0, 1.0, 0.0]] * [[1.0], [1.0], [-1.0]]],  # an unstable ankle
+            [np.where(np.arange(3)[:, None] == 1, UNSTABLE, BASE)],  # only the knees unstable
         ]
     )
     assert gains.shape == (30, 3, 3)
