@@ -5,6 +5,7 @@ import json
 
 import pytest
 
+from exojax import native
 from exojax.experiments import bench
 
 
@@ -26,7 +27,8 @@ def test_tiny_benchmark_writes_the_results_contract(tmp_path):
     for c_row, floor in zip(results["rows"][1::2], results["rows"][2::2], strict=True):
         # The ratio of the two rows measured side by side, exojax's over the floor.
         ratio = c_row["steps_per_s"] / floor["steps_per_s"]
-        assert c_row["open_loop_ratio"] == pytest.approx(ratio) and c_row["native_loop"]
+        assert c_row["open_loop_ratio"] == pytest.approx(ratio)
+        assert c_row["native_loop"] == native.available()  # the loop the row timed
     mjx = results["rows"][0]
     assert mjx["first_call_s"] >= mjx["wall_s"] and mjx["finite_fraction"] == 1.0
     assert results["throughput_model_options"] == ["iterations=2"]
