@@ -148,6 +148,14 @@ def _templates(mj_model: mujoco.MjModel, fields):
         yield f, (np.zeros((), np.int32) if isinstance(value, int) else np.asarray(value))
 
 
+@functools.lru_cache(maxsize=8)
+def _batch(mj_model: mujoco.MjModel, n: int, nthread: int) -> batch.Batch:
+    """A batch kept for the calls that follow: making one starts its threads, which on a
+    many-core host costs as much as a whole rollout of a tune's iteration (benchmarks/RESULTS.md,
+    change 11)."""
+    return batch.Batch(mj_model, nsim=n, nthread=nthread)
+
+
 def run(
     mj_model: mujoco.MjModel,
     loop: Loop,
@@ -181,7 +189,9 @@ def run(
         raise ValueError(f"gains must be (n, {len(loop.qpos)}, 3), got {gains.shape}")
     table = kernel.table(loop)  # kept alive here: every simulation's userdata points at it
     control, quiet = kernel.callbacks()
-    sims = batch.Batch(mj_model, nsim=n, nthread=nthread)
+    sims = _batch(mj_model, n, nthread)
+    # As new: a reset batch is a fresh one (warm starts and warning counters included).
+    sims.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
     sims.bind("qpos")[:] = qpos0
     sims.bind("qvel")[:] = qvel0
     sims.bind("act")[:] = 0.0

@@ -253,6 +253,15 @@ def run(
     """
     out = pathlib.Path(out)
     task, choice = _prepare(config, out, resume, force)
+    # On the C engine the swarm's small updates run on the host's CPU even where JAX sees an
+    # accelerator: there each would be a kernel launch and a copy back, every iteration.
+    where = jax.devices("cpu")[0] if choice.backend == "mujoco" else None
+    with jax.default_device(where):
+        return _run(config, out, task, choice, stop_after, zn_result, progress, zn_progress)
+
+
+def _run(config, out, task, choice, stop_after, zn_result, progress, zn_progress) -> dict:
+    """`run` past its refusals: seed, iterate, finish."""
     started = time.perf_counter()
     zn_result = _zn_stage(out, task, config, zn_result, zn_progress)
     # Z-N is per joint kind: with the sides apart, its gains seed both sides.

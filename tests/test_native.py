@@ -175,3 +175,16 @@ def test_without_numba_one_line_on_stderr_and_the_numpy_loop_runs():
     assert done.stdout.strip() == "True"
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "native C-engine loop is unavailable" in lines[0], lines
+
+
+def test_a_kept_batch_scores_as_a_fresh_one_whatever_ran_before(cycle_task):
+    """The batch native.run keeps between calls is reset to new: after a diverging call, the same
+    gains score bit for bit as in a batch made for them (the NumPy loop makes one each call)."""
+    gains = particle_gains(4, seed=1)
+    unstable = np.full_like(gains, 1e6)
+    first = rollout_mujoco.evaluate(cycle_task, gains)
+    rollout_mujoco.evaluate(cycle_task, unstable)
+    again = rollout_mujoco.evaluate(cycle_task, gains)
+    fresh = rollout_mujoco.evaluate(cycle_task, gains, native_loop=False)
+    np.testing.assert_array_equal(first, again)
+    np.testing.assert_array_equal(again, fresh)
