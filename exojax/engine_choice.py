@@ -46,9 +46,35 @@ def figures_of(table: dict, impl: str) -> dict:
 def condense(results: dict) -> dict:
     """One accelerator's entry for the table, from a benchmark's results.json."""
     mjx = sorted((r for r in results["rows"] if r["backend"] == "mjx"), key=lambda r: r["batch"])
+    if not mjx:
+        raise ValueError("the results hold no MJX rows")
+    return {
+        "date": results["date"],
+        "command": results["command"],
+        "mjx": [[r["batch"], r["steps_per_s"]] for r in mjx],
+        "mjx_compile_s": max(r["first_call_s"] - r["wall_s"] for r in mjx),
+        **condense_c_engine(results),
+    }
+
+
+def entry(results: dict, c_engine: dict | None = None) -> dict:
+    """A table entry: `results` condensed, its C-engine part retaken from `c_engine` (a later
+    benchmark of the same host kind) where the C engine has changed since."""
+    condensed = condense(results)
+    if c_engine is not None:
+        condensed.update(
+            condense_c_engine(c_engine),
+            mujoco_date=c_engine["date"],
+            mujoco_command=c_engine["command"],
+        )
+    return condensed
+
+
+def condense_c_engine(results: dict) -> dict:
+    """The C engine's part of an entry (its host's threads), from a benchmark's results.json."""
     cpu = [r for r in results["rows"] if r["backend"] == "mujoco"]
-    if not mjx or not cpu:
-        raise ValueError("the results hold no MJX rows or no C-engine rows")
+    if not cpu:
+        raise ValueError("the results hold no C-engine rows")
     threads = int(results["host"]["cpu_count"])
     # Seconds per physics step = overhead + rounds x seconds per round, fitted in relative error
     # (weights 1 / w^2, so small batches count as much as large ones).
@@ -58,10 +84,6 @@ def condense(results: dict) -> dict:
     if not per_round > 0:
         raise ValueError("the C-engine rows do not grow with the batch: no rate can be fitted")
     return {
-        "date": results["date"],
-        "command": results["command"],
-        "mjx": [[r["batch"], r["steps_per_s"]] for r in mjx],
-        "mjx_compile_s": max(r["first_call_s"] - r["wall_s"] for r in mjx),
         "mujoco_thread_steps_per_s": 1.0 / per_round,
         "mujoco_step_overhead_s": overhead,
         "threads": threads,

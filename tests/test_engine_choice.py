@@ -170,7 +170,12 @@ def test_condense_refuses_rows_that_do_not_grow():
 
 
 # The GPU runs `auto` chooses by: the headline run, and the H200's with MJX's JAX implementation.
-TABLE_SOURCES = ("benchmarks/results.json", "benchmarks/h200-2026-12-15/results.json")
+# (the GPU run, the later C-engine run of the same host kind or None): the C engine's figures
+# were retaken once its loop went native.
+TABLE_SOURCES = (
+    ("benchmarks/results.json", "benchmarks/h100-2026-12-16/native.json"),
+    ("benchmarks/h200-2026-12-15/results.json", None),
+)
 
 
 def test_packaged_table_is_the_benchmark_condensed():
@@ -178,9 +183,9 @@ def test_packaged_table_is_the_benchmark_condensed():
     drift apart."""
     table = json.loads((ROOT / "exojax" / "throughput.json").read_text())
     expected = {}
-    for source in TABLE_SOURCES:
+    for source, c_source in TABLE_SOURCES:
         measured = json.loads((ROOT / source).read_text())
-        expected[ec.table_key(measured["card"], measured.get("mjx_impl", "jax"))] = ec.condense(
-            measured
-        )
+        c_engine = json.loads((ROOT / c_source).read_text()) if c_source else None
+        key = ec.table_key(measured["card"], measured.get("mjx_impl", "jax"))
+        expected[key] = ec.entry(measured, c_engine)
     assert table == expected

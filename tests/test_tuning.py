@@ -239,8 +239,9 @@ def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_
 
 def test_auto_takes_the_c_engine_for_the_paper_tune_on_an_h100_with_warp(monkeypatch):
     """By the packaged H100 figures (MJX on Warp's kernels: 82 k steps/s at 31 simulations, the C
-    engine 270 k on 16 threads), the paper's 31 rollouts x 150 calls finish first on the C engine,
-    as the two tunes measured on that machine did (74 s against 237 s)."""
+    engine's native loop 2.3 M on 16 threads), the paper's 31 rollouts x 150 calls finish first
+    on the C engine, as the tunes measured on that kind of machine did (35 s against 237 s; the
+    prediction counts the rollouts' physics only)."""
     from exojax import config, tuning
 
     monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
@@ -249,7 +250,7 @@ def test_auto_takes_the_c_engine_for_the_paper_tune_on_an_h100_with_warp(monkeyp
     paper = config.override(config.load(PAPER), backend="auto", mjx_impl="warp")
     choice = tuning.choose_backend(paper, 4000)
     assert choice.backend == "mujoco" and "figures of" not in choice.reason
-    assert 50 < choice.predicted_s["mujoco"] < 100 < 200 < choice.predicted_s["mjx"] < 400
+    assert 5 < choice.predicted_s["mujoco"] < 30 < 200 < choice.predicted_s["mjx"] < 400
 
 
 def test_unreadable_run_files_give_one_line(tmp_path, capsys):
