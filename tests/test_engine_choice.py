@@ -174,7 +174,7 @@ def test_condense_refuses_rows_that_do_not_grow():
 # were retaken once its loop went native.
 TABLE_SOURCES = (
     ("benchmarks/results.json", "benchmarks/h100-2026-12-16/native.json"),
-    ("benchmarks/h200-2026-12-15/results.json", None),
+    ("benchmarks/h200-2026-12-15/results.json", "benchmarks/h200-2026-12-16/native.json"),
 )
 
 
