@@ -50,7 +50,9 @@ class GaitError(ValueError):
 def _rows(path: pathlib.Path) -> list[tuple[int, list[str]]]:
     """(line number, fields) of every non-comment, non-blank line."""
     try:
-        text = path.read_text()
+        # utf-8-sig: a spreadsheet's "CSV UTF-8" export starts with a byte-order mark, which
+        # would otherwise become part of the first column's name.
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise GaitError(f"gait file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as err:

@@ -68,6 +68,14 @@ def test_a_valid_file_reads_in_radians(write):
     assert cycle.symmetric
 
 
+def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
+    """A spreadsheet's UTF-8 CSV export (a byte-order mark first) reads as the same cycle."""
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + _csv(ROWS).encode())
+    cycle = gait_file.read_cycle(path)
+    np.testing.assert_allclose(cycle.phase, np.array(ROWS)[:, 0])
+
+
 def test_comments_and_blank_lines_are_skipped_and_columns_may_come_in_any_order(write):
     """Lines starting with # and blank lines are ignored; columns are found by name."""
     rows = [(r[3], r[1], r[0], r[2]) for r in ROWS]
