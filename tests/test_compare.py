@@ -173,12 +173,13 @@ def test_existing_comparison_is_refused_then_resumed(tiny, capsys):
     assert "read back" in capsys.readouterr().out
 
 
-def test_resume_refuses_a_zn_stage_of_another_subject(tiny, tmp_path, capsys):
-    """--resume with another subject would seed from a Z-N of another model: one line, exit 2,
-    and the comparison's files untouched."""
+@pytest.mark.parametrize("change", ["[subject]\nheight = 1.9\n", "[exo]\nknee_motor_mass = 2.5\n"])
+def test_resume_refuses_a_zn_stage_of_another_model(tiny, tmp_path, capsys, change):
+    """--resume with another subject or exoskeleton frame would seed from a Z-N of another
+    model: one line naming zn.json, exit 2, and the comparison's files untouched."""
     config, out, _, _ = tiny
-    other = tmp_path / "taller.toml"
-    other.write_text(config.read_text() + "[subject]\nheight = 1.9\n")
+    other = tmp_path / "other.toml"
+    other.write_text(config.read_text() + change)
     before = (out / "results.json").read_text()
     line = _one_line_exit_2(
         capsys, ["--config", str(other), "--out", str(out), "--seeds", str(SEEDS), "--resume"]

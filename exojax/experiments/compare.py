@@ -138,8 +138,9 @@ def compare(
     config = cfg.override(config, backend=backend)
 
     tick = time.perf_counter()
-    # What the Z-N stage depends on: the model (the subject) and its own settings.
-    zn_inputs = {k: cfg.to_dict(config)[k] for k in ("subject", "zn")}
+    # What the Z-N stage depends on: the model (the subject, the built-in frame's masses or the
+    # user's own file) and its own settings.
+    zn_inputs = {k: cfg.to_dict(config)[k] for k in ("subject", "exo", "model", "zn")}
     if (out / "zn.json").exists():
         zn_result = json.loads((out / "zn.json").read_text())
         stage = (
@@ -154,7 +155,8 @@ def compare(
             )
         if stage["inputs"] != json.loads(json.dumps(zn_inputs)):
             raise CompareError(
-                f"{out}/zn.json was computed for another subject or [zn] settings: use --force"
+                f"{out}/zn.json was computed for another model (subject, [exo], [model]) "
+                "or [zn] settings: use --force"
             )
         zn_s = stage["wall_s"]
     else:
