@@ -217,12 +217,17 @@ def load(path: str | pathlib.Path) -> GainSet:
             raw = yaml.safe_load(text)
         except yaml.YAMLError as err:
             raise GainsError(f"malformed YAML in {path}: {' '.join(str(err).split())}") from None
-        return from_yaml(raw)
+        parse = from_yaml
+    else:
+        try:
+            raw = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise GainsError(f"malformed JSON in {path}: {err}") from None
+        parse = from_json
     try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise GainsError(f"malformed JSON in {path}: {err}") from None
-    return from_json(raw)
+        return parse(raw)
+    except GainsError as err:  # the content's error, told with the file it is in
+        raise GainsError(f"{path}: {err}") from None
 
 
 def coerce(gains) -> GainSet:

@@ -193,7 +193,29 @@ def test_unreadable_files_give_one_line(tmp_path, name, text, message):
         path.write_text(text)
     with pytest.raises(gainset.GainsError, match=message) as err:
         gainset.load(path)
-    assert "\n" not in str(err.value)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "name, text, key",
+    [
+        ("gap.json", '{"gains": {"hip": {"kp": 1, "ki": 2, "kd": 3}}}', "the knee"),
+        ("neg.json", '{"gains": {"hip": {"kp": -1, "ki": 2, "kd": 3}}}', "gains.hip.kp"),
+        (
+            "text.yaml",
+            "pid_controller: {ros__parameters: {gains: {hip_l: {p: abc}}}}\n",
+            "pid_controller.ros__parameters.gains.hip_l.p",
+        ),
+    ],
+)
+def test_a_bad_value_is_one_line_naming_the_file_and_the_key(tmp_path, name, text, key):
+    """A gains file that reads but holds a bad or missing gain names the file and the key."""
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(gainset.GainsError) as err:
+        gainset.load(path)
+    message = str(err.value)
+    assert "\n" not in message and str(path) in message and key in message
 
 
 def test_coerce_takes_what_a_notebook_holds(tmp_path):
