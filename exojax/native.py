@@ -1,0 +1,217 @@
+"""The C engine's closed loop in native code: the PID law and the ITAE sum inside every mj_step.
+
+`mujoco.batch.Batch.rollout` runs a whole horizon in C on every thread; MuJoCo calls its control
+callback (`mjcb_control`) inside each `mj_step`, between the velocity and the actuation stages,
+with the state the step starts from. This module installs a callback compiled by numba's `@cfunc`
+that runs exojax's law there, so one call steps every simulation through the horizon with no
+Python between steps:
+
+- the same law as `exojax.pid` (derivative filter, saturation, conditional-integration
+  anti-windup), in float64 and in the same order of operations, so that its ITAE equals the
+  NumPy loop's to rounding (the parity test holds it to 1e-9 relative);
+- the same trapezoidal ITAE as `exojax.metrics.itae_increment`, sample k at t = k dt;
+- the divergence rule: a non-finite command or |e| above the limit marks the simulation; at
+  its next step the callback writes NaN into its ctrl, so MuJoCo raises its bad-control warning
+  and the rollout stops that simulation (`Batch.rollout` stops a simulation whose warning
+  counters rise); every rise of the warning counters, this one or the engine's own, scores +inf
+  (the warnings are counted, not printed, during the call).
+
+Why this route: the callback is the only place inside `mj_step` where exojax's own law can run
+on MuJoCo's threads. MuJoCo's `<pid>` actuator has another law (derivative on velocity, a clamp
+on the integral) that MJX would then have to run too. A callback written in C needs a compiler on
+the machine, and a Python function behind ctypes would take the GIL at every step of every
+thread; numba and llvmlite come as wheels from pip and compile the law where it runs.
+
+State and tables. Each simulation's gains and PID/ITAE state live in its `mjData.userdata`
+(`USERDATA_SIZE` numbers, reserved by `model.compile_spec` in every model exojax builds), which
+`mujoco.batch` saves and loads with the rest of the simulation's state. The read-only table (the
+joints' addresses, torque limits, the reference (R, j)) is one float64 array shared by the
+threads; each simulation's userdata holds its address (an integer below 2^53, exact in a
+float64). `mjcb_control` is process-global: it is installed for the call and the previous one
+restored after, and the callback leaves any mjData without exojax's marker in its userdata alone.
+
+Struct offsets. The callback reads `d->qpos`, `d->ctrl` and `d->userdata` from the mjData it is
+given. Their offsets in the struct are found at run time, not written down: each member is where
+the struct's words (from `MjData._address`) hold its array's address followed by the next
+member's, exactly once, in the header's order, at the same offsets for two models of different
+sizes; then the compiled loop runs on a probe model and must match the NumPy law bit for bit.
+The callback that bakes the offsets in is compiled once a process (about half a second); the
+loop body it calls (`exojax.native_kernel`) is compiled once and cached on disk by numba. A
+`Batch` used from several Python threads at once would race on the global callback: one call
+at a time.
+
+If numba is missing or any of this fails, `available()` says so in one line on stderr (once) and
+the callers run the NumPy loop instead. `EXOJAX_NATIVE=0` in the environment turns the native
+loop off on purpose (no warning).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from mujoco import batch
+
+from exojax import native_kernel as kernel
+from exojax.native_kernel import (  # noqa: F401 (the layout, for compile_spec and the tests)
+    MAX_JOINTS,
+    USERDATA_SIZE,
+    Loop,
+    mjdata_offsets,
+)
+
+_logger = logging.getLogger(__name__)
+
+
+class Result(NamedTuple):
+    itae: np.ndarray  # (n, j) ITAE per simulation and joint
+    diverged: np.ndarray  # (n,) bool: the divergence rule fired, the engine warned or failed
+    records: dict  # field -> (n, T, ...) recorded after each step (`Batch.rollout`'s)
+
+
+def _probe(callback) -> None:
+    """Run the callback on the probe model against the NumPy law; raise if they differ."""
+    from exojax import metrics, pid  # noqa: PLC0415
+
+    m = mujoco.MjModel.from_xml_string(kernel.PROBE_XML.format(size=USERDATA_SIZE))
+    loop = Loop(
+        qpos=np.array([0, 1]),
+        actuator=np.array([0, 1]),
+        limit=np.array([3.0, 1.0]),
+        qref=np.array([[0.3, -0.2]]),
+        dt=m.opt.timestep,
+        derivative_tau=0.02,
+        max_error=np.inf,
+    )
+    gains = np.array([[40.0, 5.0, 2.0], [3.0, 1.0, 0.5]])
+    table = kernel.table(loop)
+    d = mujoco.MjData(m)
+    kernel.init_userdata(d.userdata[None], table, gains[None])
+    state, itae = None, np.zeros(2)
+    previous = mujoco.get_mjcb_control()
+    mujoco.set_mjcb_control(callback)
+    try:
+        for k in range(20):
+            q = d.qpos[loop.qpos].copy()
+            error = loop.qref[0] - q
+            if state is None:
+                state, abs_prev = pid.init(error), np.abs(error)
+            t, t_prev = k * loop.dt, max(k - 1, 0) * loop.dt
+            itae += metrics.itae_increment(t_prev, abs_prev, t, np.abs(error), loop.dt)
+            abs_prev = np.abs(error)
+            u, state = pid.step(state, error, gains, loop.limit, loop.dt, loop.derivative_tau)
+            mujoco.mj_step(m, d)
+            if not np.array_equal(d.ctrl, u):
+                raise RuntimeError(f"native control {d.ctrl} != the NumPy law's {u} at step {k}")
+    finally:
+        mujoco.set_mjcb_control(previous)
+    if not np.array_equal(d.userdata[kernel.ITAE : kernel.ITAE + 2], itae):
+        raise RuntimeError("native ITAE differs from the NumPy sum on the probe")
+
+
+@functools.cache
+def available() -> bool:
+    """Whether the native loop runs here; if it cannot, says why in one line on stderr, once."""
+    if os.environ.get("EXOJAX_NATIVE", "1") == "0":
+        return False
+    try:
+        _probe(kernel.callbacks()[0].ctypes)
+    except Exception as err:  # noqa: BLE001 (any failure means: run the NumPy loop)
+        _logger.warning(
+            "exojax: the native C-engine loop is unavailable (%s: %s); running the NumPy loop",
+            type(err).__name__,
+            str(err).splitlines()[0] if str(err) else "",
+        )
+        return False
+    return True
+
+
+def supports(mj_model: mujoco.MjModel) -> bool:
+    """Whether `mj_model` can run the native loop: room in userdata, and one control call a step
+    (RK4 calls the callback four times a step; disabled actuation never calls it)."""
+    return (
+        mj_model.nuserdata >= USERDATA_SIZE
+        and mj_model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4
+        and not mj_model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_ACTUATION
+    )
+
+
+def _templates(mj_model: mujoco.MjModel, fields):
+    """(field, an array of its shape and dtype) for mjData fields; an int count is int32."""
+    data = mujoco.MjData(mj_model) if fields else None
+    for f in fields:
+        value = getattr(data, f)
+        yield f, (np.zeros((), np.int32) if isinstance(value, int) else np.asarray(value))
+
+
+def run(
+    mj_model: mujoco.MjModel,
+    loop: Loop,
+    gains: np.ndarray,
+    qpos0: np.ndarray,
+    qvel0: np.ndarray,
+    steps: int,
+    nthread: int = 0,
+    record: tuple[str, ...] = (),
+) -> Result:
+    """Every simulation through the whole horizon in one native call.
+
+    Args:
+        mj_model: a model that `supports` the loop (compiled through `model.compile_spec`).
+        loop: the joints, limits, reference and filter of the law.
+        gains: (n, j, 3) Kp, Ki, Kd per simulation and joint.
+        qpos0: (nq,) initial positions; velocities qvel0 (nv,); activations and controls 0.
+        steps: physics steps, each with one control step before it.
+        nthread: threads for the batch; 0 takes every core.
+        record: mjData fields to record after each step (e.g. "qpos", "ctrl").
+
+    Returns:
+        Result: ITAE (n, j) of the samples t_k = k dt, k < steps; which diverged; the records.
+
+    Raises:
+        RuntimeError: the native loop is unavailable (check `available()` first).
+    """
+    gains = np.asarray(gains, dtype=float)
+    n = len(gains)
+    if gains.shape[1:] != (len(loop.qpos), 3):
+        raise ValueError(f"gains must be (n, {len(loop.qpos)}, 3), got {gains.shape}")
+    table = kernel.table(loop)  # kept alive here: every simulation's userdata points at it
+    control, quiet = kernel.callbacks()
+    sims = batch.Batch(mj_model, nsim=n, nthread=nthread)
+    sims.bind("qpos")[:] = qpos0
+    sims.bind("qvel")[:] = qvel0
+    sims.bind("act")[:] = 0.0
+    sims.bind("ctrl")[:] = 0.0
+    userdata = sims.bind("userdata")
+    kernel.init_userdata(userdata, table, gains)
+    warnings_before = sims.warning[..., 1].sum(axis=-1)
+    # Given to the rollout, so that a failing simulation leaves the others' records.
+    out = {f: np.zeros((n, steps, *v.shape), v.dtype) for f, v in _templates(mj_model, record)}
+    failed = np.zeros(n, dtype=bool)
+    previous = mujoco.get_mjcb_control(), mujoco.get_mju_user_warning()
+    mujoco.set_mjcb_control(control.ctypes)
+    # A diverging particle is an expected outcome of a swarm: its warnings are counted (and score
+    # +inf), not printed or logged to MUJOCO_LOG.TXT, one a simulation.
+    mujoco.set_mju_user_warning(quiet.ctypes)
+    try:
+        sims.rollout(steps, control=None, record=record, out=out)
+    except batch.SimulationError as err:
+        failed[err.ids] = True
+    finally:
+        mujoco.set_mjcb_control(previous[0])
+        mujoco.set_mju_user_warning(previous[1])
+    j = gains.shape[1]
+    diverged = (
+        failed
+        | (userdata[:, kernel.DIVERGED] != 0)
+        | (userdata[:, kernel.MARKER] != kernel.MARKER_VALUE)
+    )
+    diverged |= sims.warning[..., 1].sum(axis=-1) > warnings_before
+    diverged |= userdata[:, kernel.STEP] != steps
+    return Result(
+        itae=userdata[:, kernel.ITAE : kernel.ITAE + j].copy(), diverged=diverged, records=out
+    )
