@@ -285,7 +285,10 @@ def load(path: str | pathlib.Path) -> Config:
         raise ConfigError(f"malformed config {path}: {err}") from None
     if not isinstance(raw, dict):
         raise ConfigError(f"malformed config {path}: not a table of tables")
-    return resolve_files(from_dict(raw), path.parent)
+    try:
+        return resolve_files(from_dict(raw), path.parent)
+    except ConfigError as err:  # a bad key or value, told with the file it is in
+        raise ConfigError(f"{path}: {err}") from None
 
 
 def resolve_gait_file(config: Config, folder: str | pathlib.Path) -> Config:

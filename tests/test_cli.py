@@ -127,10 +127,13 @@ def test_evaluate_writes_metrics_and_traces(tmp_path):
         ("[run]\nbackend = 'tpu'\n", "run.backend"),
         ("[run]\nmjx_impl = 'cuda'\n", "run.mjx_impl must be one of jax, warp"),
         ("[gait]\nperiod = true\n", "gait.period must be float"),
+        ("[subject]\nheight = 3.0\n", "subject.height 3.0 m is outside the supported range"),
+        ("[gait]\nfile = 'nowhere.csv'\n", "gait.file not found"),
     ],
 )
 def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
-    """Bad config ends with one line and exit 2, and an existing run directory is untouched."""
+    """Bad config ends with one line naming the file and exit 2, and an existing run directory
+    is untouched."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text("{}")
@@ -141,7 +144,7 @@ def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
     if toml is not None:
         path.write_text(toml)
     line = _one_line_exit_2(capsys, ["tune", "--config", str(path), "--out", str(run), "--resume"])
-    assert expect in line
+    assert expect in line and str(path) in line
     assert _tree_digest(run) == before
 
 
