@@ -25,7 +25,8 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
 
     Returns:
         metrics.json's content (per joint kind, or per joint for a separate set, ITAE with its
-        "total", "diverged": true where the rollout diverged) and the traces.
+        "total", "diverged": true where the rollout diverged, the "subject" simulated or the
+        user's "model_file") and the traces.
     """
     gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
     task = build_task(config)
@@ -43,6 +44,11 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         report["diverged"] = True
     if separate:
         report["sides"] = "separate"
+    # Which model was simulated: --height and --mass may replace the run's own subject.
+    if config.model.file:
+        report["model_file"] = config.model.file
+    else:
+        report["subject"] = {"height": config.subject.height, "mass": config.subject.mass}
     report["backend"] = backend
     report["steps"] = int(task.steps)
     report["dt"] = task.dt

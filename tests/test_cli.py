@@ -285,8 +285,9 @@ def test_evaluate_reads_a_gains_yaml_of_the_former_form(tmp_path):
 
 
 def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
-    """--height and --mass replace the config's subject: the run's config.json records them, and
-    an evaluation with them differs from one of the default subject."""
+    """--height and --mass replace the config's subject: the run's config.json and the
+    evaluation's metrics.json record them, and an evaluation with them differs from one of the
+    default subject."""
     short = _write(
         tmp_path / "short.toml", "[run]\nsteps = 30\n[swarm]\nparticles = 2\niterations = 1\n"
     )
@@ -300,9 +301,14 @@ def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
     assert subject == {"height": 1.6, "mass": 55.0}
     gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
     totals = []
-    for extra in ([], ["--height", "1.9", "--mass", "100"]):
+    for extra, simulated in (
+        ([], {"height": 1.755, "mass": 74.2}),
+        (["--height", "1.9", "--mass", "100"], {"height": 1.9, "mass": 100.0}),
+    ):
         out = tmp_path / f"ev{len(totals)}"
         argv = ["evaluate", "--gains", str(gains), "--config", str(short), "--out", str(out)]
         assert cli.main([*argv, *extra]) == 0
-        totals.append(json.loads((out / "metrics.json").read_text())["itae"]["total"])
+        report = json.loads((out / "metrics.json").read_text())
+        assert report["subject"] == simulated
+        totals.append(report["itae"]["total"])
     assert totals[0] != totals[1]
