@@ -219,11 +219,14 @@ def check_ranges(
         GaitError: naming the row (or the phase) and the column.
     """
     ranges = np.degrees(np.asarray(ranges, dtype=float))
-    sides = [(cycle.left, LEFT, ranges[:3])]
-    if cycle.right is not None:
-        sides.append((cycle.right, RIGHT, ranges[3:]))
+    # Without right columns the right leg plays the left's angles, so they must fit its joints'
+    # ranges too (a model's two sides may have different ranges).
+    right_columns = RIGHT if cycle.right is not None else LEFT
+    right = cycle.right if cycle.right is not None else cycle.left
+    sides = [(cycle.left, LEFT, ranges[:3], JOINT_NAMES[:3])]
+    sides.append((right, right_columns, ranges[3:], JOINT_NAMES[3:]))
     eps = 1e-9
-    for values, names, limits in sides:
+    for values, names, limits, joints in sides:
         degrees = np.degrees(values)
         outside = (degrees < limits[:, 0] - eps) | (degrees > limits[:, 1] + eps)
         if outside.any():
@@ -232,16 +235,14 @@ def check_ranges(
             lo, hi = limits[j]
             raise GaitError(
                 f"{source} {row}, column {names[j]}: {degrees[i, j]:g} deg is outside the "
-                f"model's {JOINT_NAMES[j]} range [{lo:.1f}, {hi:.1f}] deg"
+                f"model's {joints[j]} range [{lo:.1f}, {hi:.1f}] deg"
             )
     phase = np.linspace(0.0, 1.0, RANGE_SAMPLES, endpoint=False)
     dense = np.degrees(trajectory.cycle_angles(phase, cycle))
     outside = (dense < ranges[:, 0] - eps) | (dense > ranges[:, 1] + eps)
-    if cycle.right is None:
-        outside = outside[:, :3]  # the right leg is the left one, shifted
     if outside.any():
         i, j = np.argwhere(outside)[0]
-        names = LEFT + RIGHT
+        names = LEFT + right_columns
         lo, hi = ranges[j]
         raise GaitError(
             f"{source}, column {names[j]}: the interpolated cycle reaches {dense[i, j]:.1f} deg "

@@ -235,6 +235,16 @@ def test_a_right_leg_outside_its_range_is_named_by_its_column(write, ranges):
     _refused(write(_csv(rows, header)), r"line 7, column knee_r: 125 deg is outside", ranges)
 
 
+def test_a_symmetric_gait_is_checked_against_the_right_legs_own_ranges(write, ranges):
+    """Without right columns the right leg plays the left's angles: a right knee whose range is
+    narrower than the file's knee flexion (55 deg) is refused, naming knee_r."""
+    narrow = np.array(ranges, dtype=float)
+    narrow[4, 1] = np.radians(50.0)
+    path = write(_csv(ROWS))
+    message = _refused(path, "knee_r range", narrow)
+    assert "column knee" in message
+
+
 def test_an_overshoot_between_rows_is_refused(write, ranges):
     """Rows inside the range whose spline leaves it between rows are refused, naming the phase."""
     # Two rows at -40 (the stop is -40.1) between rows at +20: the spline dips below between them.
