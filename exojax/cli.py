@@ -85,6 +85,12 @@ def _itae_text(itae: dict) -> str:
     return " ".join(f"{name} {value:.4g}" for name, value in itae.items() if name != "total")
 
 
+def _itae_with_total(itae: dict) -> str:
+    """`hip 1.2 ... total 4.6`: the final set is chosen by its total, so a joint may end above
+    Z-N's while the total is below it; the line shows both."""
+    return f"{_itae_text(itae)} total {itae['total']:.4g}"
+
+
 def tune(args) -> int:
     from exojax import api, progress  # noqa: PLC0415
 
@@ -99,8 +105,8 @@ def tune(args) -> int:
     )
     data = result.data
     print(
-        f"{data['method']} on {data['backend']}: ITAE {_itae_text(data['itae'])} "
-        f"(Z-N {_itae_text(data['zn_itae'])}) in {data['wall_s']:.1f} s -> "
+        f"{data['method']} on {data['backend']}: ITAE {_itae_with_total(data['itae'])} "
+        f"(Z-N {_itae_with_total(data['zn_itae'])}) in {data['wall_s']:.1f} s -> "
         f"{args.out}/result.json"
     )
     print(f"engine: {data['backend']} ({data['backend_why']})")

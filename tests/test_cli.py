@@ -295,8 +295,13 @@ def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
     args = ["tune", "--config", str(short), "--out", str(run), "--backend", "mujoco"]
     assert cli.main([*args, "--height", "1.6", "--mass", "55"]) == 0
     # Off a terminal the progress of Z-N and of the iterations is plain lines on stderr.
-    err = capsys.readouterr().err
+    printed = capsys.readouterr()
+    err = printed.err
     assert "Z-N: 3/3 (100 %)" in err and "tune (best ITAE): 1/1 (100 %)" in err, err
+    # The final set is chosen by its total ITAE: the summary line gives it, tuned and Z-N's.
+    result = json.loads((run / "result.json").read_text())
+    for itae in (result["itae"], result["zn_itae"]):
+        assert f"total {itae['total']:.4g}" in printed.out, printed.out
     subject = json.loads((run / "config.json").read_text())["subject"]
     assert subject == {"height": 1.6, "mass": 55.0}
     gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
