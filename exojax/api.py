@@ -1,7 +1,7 @@
 """The Python API for notebooks: tune a configuration, evaluate a gain set.
 
     import exojax
-    result = exojax.tune("experiments/quick.toml")  # in a temporary directory, kept: the Result
+    result = exojax.tune("experiments/quick.toml")  # in a temporary directory; out=DIR keeps it
     print(result.gains.to_dict(), result.itae["total"])
     metrics = exojax.evaluate(result, "experiments/quick.toml")
     print(metrics.itae, metrics.diverged)
@@ -25,7 +25,8 @@ from exojax import gainset
 
 @dataclasses.dataclass(frozen=True)
 class Result:
-    """A finished tune: result.json's content, and where the run directory is (None if kept)."""
+    """A finished tune: result.json's content, and where its run directory is (None where the
+    tune ran in a temporary one, since removed)."""
 
     data: dict
     out: pathlib.Path | None = None
