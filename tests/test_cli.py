@@ -127,10 +127,13 @@ def test_evaluate_writes_metrics_and_traces(tmp_path):
         ("[run]\nbackend = 'tpu'\n", "run.backend"),
         ("[run]\nmjx_impl = 'cuda'\n", "run.mjx_impl must be one of jax, warp"),
         ("[gait]\nperiod = true\n", "gait.period must be float"),
+        ("[subject]\nheight = 3.0\n", "subject.height 3.0 m is outside the supported range"),
+        ("[gait]\nfile = 'nowhere.csv'\n", "gait.file not found"),
     ],
 )
 def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
-    """Bad config ends with one line and exit 2, and an existing run directory is untouched."""
+    """Bad config ends with one line naming the file and exit 2, and an existing run directory
+    is untouched."""
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text("{}")
@@ -141,7 +144,7 @@ def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
     if toml is not None:
         path.write_text(toml)
     line = _one_line_exit_2(capsys, ["tune", "--config", str(path), "--out", str(run), "--resume"])
-    assert expect in line
+    assert expect in line and str(path) in line
     assert _tree_digest(run) == before
 
 
@@ -282,8 +285,9 @@ def test_evaluate_reads_a_gains_yaml_of_the_former_form(tmp_path):
 
 
 def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
-    """--height and --mass replace the config's subject: the run's config.json records them, and
-    an evaluation with them differs from one of the default subject."""
+    """--height and --mass replace the config's subject: the run's config.json and the
+    evaluation's metrics.json record them, and an evaluation with them differs from one of the
+    default subject."""
     short = _write(
         tmp_path / "short.toml", "[run]\nsteps = 30\n[swarm]\nparticles = 2\niterations = 1\n"
     )
@@ -291,15 +295,25 @@ def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
     args = ["tune", "--config", str(short), "--out", str(run), "--backend", "mujoco"]
     assert cli.main([*args, "--height", "1.6", "--mass", "55"]) == 0
     # Off a terminal the progress of Z-N and of the iterations is plain lines on stderr.
-    err = capsys.readouterr().err
+    printed = capsys.readouterr()
+    err = printed.err
     assert "Z-N: 3/3 (100 %)" in err and "tune (best ITAE): 1/1 (100 %)" in err, err
+    # The final set is chosen by its total ITAE: the summary line gives it, tuned and Z-N's.
+    result = json.loads((run / "result.json").read_text())
+    for itae in (result["itae"], result["zn_itae"]):
+        assert f"total {itae['total']:.4g}" in printed.out, printed.out
     subject = json.loads((run / "config.json").read_text())["subject"]
     assert subject == {"height": 1.6, "mass": 55.0}
     gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
     totals = []
-    for extra in ([], ["--height", "1.9", "--mass", "100"]):
+    for extra, simulated in (
+        ([], {"height": 1.755, "mass": 74.2}),
+        (["--height", "1.9", "--mass", "100"], {"height": 1.9, "mass": 100.0}),
+    ):
         out = tmp_path / f"ev{len(totals)}"
         argv = ["evaluate", "--gains", str(gains), "--config", str(short), "--out", str(out)]
         assert cli.main([*argv, *extra]) == 0
-        totals.append(json.loads((out / "metrics.json").read_text())["itae"]["total"])
+        report = json.loads((out / "metrics.json").read_text())
+        assert report["subject"] == simulated
+        totals.append(report["itae"]["total"])
     assert totals[0] != totals[1]

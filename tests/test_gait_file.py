@@ -68,6 +68,14 @@ def test_a_valid_file_reads_in_radians(write):
     assert cycle.symmetric
 
 
+def test_a_byte_order_mark_before_the_header_is_ignored(tmp_path):
+    """A spreadsheet's UTF-8 CSV export (a byte-order mark first) reads as the same cycle."""
+    path = tmp_path / "excel.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + _csv(ROWS).encode())
+    cycle = gait_file.read_cycle(path)
+    np.testing.assert_allclose(cycle.phase, np.array(ROWS)[:, 0])
+
+
 def test_comments_and_blank_lines_are_skipped_and_columns_may_come_in_any_order(write):
     """Lines starting with # and blank lines are ignored; columns are found by name."""
     rows = [(r[3], r[1], r[0], r[2]) for r in ROWS]
@@ -225,6 +233,16 @@ def test_a_right_leg_outside_its_range_is_named_by_its_column(write, ranges):
     rows[5] = (*rows[5][:5], 125.0, rows[5][6])
     header = "phase,hip,knee,ankle,hip_r,knee_r,ankle_r"
     _refused(write(_csv(rows, header)), r"line 7, column knee_r: 125 deg is outside", ranges)
+
+
+def test_a_symmetric_gait_is_checked_against_the_right_legs_own_ranges(write, ranges):
+    """Without right columns the right leg plays the left's angles: a right knee whose range is
+    narrower than the file's knee flexion (55 deg) is refused, naming knee_r."""
+    narrow = np.array(ranges, dtype=float)
+    narrow[4, 1] = np.radians(50.0)
+    path = write(_csv(ROWS))
+    message = _refused(path, "knee_r range", narrow)
+    assert "column knee" in message
 
 
 def test_an_overshoot_between_rows_is_refused(write, ranges):
