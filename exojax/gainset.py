@@ -180,11 +180,15 @@ def from_yaml(raw) -> GainSet:
         raise GainsError("gains.yaml must hold a pid_controller block")
     params = block.get("ros__parameters")
     gains = params.get("gains") if isinstance(params, dict) else None
+    info = raw.get("exojax")
+    names = info.get("joint_names") if isinstance(info, dict) else None
+    if controller == "pid_controller" and isinstance(names, dict) and isinstance(gains, dict):
+        # pid_controller's gains are keyed by the robot's joint names: back to exojax's roles.
+        gains = {role: gains.get(name) for role, name in names.items()}
     where = f"{controller}.ros__parameters.gains"
     if not isinstance(gains, dict) or not any(name in gains for name in JOINT_NAMES):
         raise GainsError(f"gains.yaml has no {where} per joint ({', '.join(JOINT_NAMES)})")
     gain_set = from_table(gains, ROS2_GAIN_NAMES, where)
-    info = raw.get("exojax")
     sides = info.get("sides") if isinstance(info, dict) else None
     if sides == "separate":
         return gain_set

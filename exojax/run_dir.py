@@ -150,7 +150,9 @@ GAINS_YAML_HEADER = """\
 #   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
 #   antiwindup: conditional_integration = the integral holds while the output is saturated and
 #     the error drives it further into saturation;
-#   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m.
+#   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m;
+#   joint_names: exojax's role (hip_l ... ankle_r) -> the robot's joint, as pid_controller names
+#     it in dof_names and gains (the joint_trajectory_controller block keeps the roles).
 """
 
 
@@ -160,8 +162,10 @@ def ros2_parameters(result: dict) -> dict:
     gain_set = gainset.from_table(result["gains"])
     control = result["controller"]
     limits = control["torque_limit_nm"]
+    # The robot's joint names where its model names them otherwise than exojax's roles.
+    names = control.get("joint_names") or {role: role for role in JOINT_NAMES}
     pid = {
-        joint: {
+        names[joint]: {
             **gains,
             "u_clamp_max": limits[joint],
             "u_clamp_min": -limits[joint],
@@ -177,7 +181,7 @@ def ros2_parameters(result: dict) -> dict:
         },
         "pid_controller": {
             "ros__parameters": {
-                "dof_names": list(JOINT_NAMES),
+                "dof_names": [names[role] for role in JOINT_NAMES],
                 "command_interface": "effort",
                 "reference_and_state_interfaces": ["position"],
                 "gains": pid,
@@ -190,6 +194,7 @@ def ros2_parameters(result: dict) -> dict:
             "derivative_filter_tau_s": control["derivative_tau_s"],
             "antiwindup": control["antiwindup"],
             "torque_limit_nm": dict(limits),
+            "joint_names": dict(names),
         },
     }
 

@@ -18,6 +18,7 @@ from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 
 from exojax import (
@@ -161,11 +162,17 @@ def swarm_names(mode: str, groups: int = 3) -> tuple[str, ...]:
 
 def controller(task: Task) -> dict:
     """The controller the gains were tuned in, beyond the gains: what a robot must reproduce."""
+    joint = mujoco.mjtObj.mjOBJ_JOINT
     return {
         "control_period_s": task.dt,
         "derivative_tau_s": task.control.derivative_tau,
         "antiwindup": "conditional_integration",
         "torque_limit_nm": dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)),
+        # The robot's own joint names (a user's MJCF names them), role by role.
+        "joint_names": {
+            role: mujoco.mj_id2name(task.mj_model, joint, int(j))
+            for role, j in zip(JOINT_NAMES, task.adr.joint, strict=True)
+        },
     }
 
 

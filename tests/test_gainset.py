@@ -158,6 +158,7 @@ def test_gains_yaml_has_pid_controller_names_and_reads_back(tmp_path, values, si
         "derivative_filter_tau_s": 0.005,
         "antiwindup": "conditional_integration",
         "torque_limit_nm": LIMITS,
+        "joint_names": {role: role for role in JOINT_NAMES},  # a result that names none
     }
     assert gainset.load(path) == gainset.from_array(values)
 

@@ -14,8 +14,9 @@ import shutil
 import mujoco
 import numpy as np
 import pytest
+import yaml
 
-from exojax import JOINT_NAMES, cli, model, rollout_mujoco, tuning, user_model
+from exojax import JOINT_NAMES, cli, gainset, model, rollout_mujoco, tuning, user_model
 from exojax import config as cfg
 
 MODELS = pathlib.Path(__file__).resolve().parent / "models"
@@ -122,6 +123,12 @@ def test_users_model_tunes_end_to_end(legs_config, tmp_path):
     assert written["model"]["file"] == str(LEGS_XML)
     assert written["model"]["joints"] == dict(zip(JOINT_NAMES, JOINTS, strict=True))
     assert cfg.load(tmp_path / "run" / "config.json") == legs_config
+    # gains.yaml names the robot's own joints for pid_controller, and reads back as tuned.
+    text = (tmp_path / "run" / "gains.yaml").read_text()
+    pid = yaml.safe_load(text)["pid_controller"]["ros__parameters"]
+    assert pid["dof_names"] == list(JOINTS) and set(pid["gains"]) == set(JOINTS)
+    back = gainset.load(tmp_path / "run" / "gains.yaml")
+    np.testing.assert_array_equal(back.values, gainset.from_table(result["gains"]).values)
 
 
 def test_model_file_is_relative_to_the_config(tmp_path):
