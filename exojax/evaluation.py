@@ -11,7 +11,7 @@ import pathlib
 
 import numpy as np
 
-from exojax import JOINT_NAMES, gainset, metrics, rollout_mujoco
+from exojax import JOINT_NAMES, gainset, metrics, rollout_mujoco, run_dir
 from exojax.config import Config, build_task
 
 
@@ -60,7 +60,8 @@ def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
     gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
     out.mkdir(parents=True, exist_ok=True)
     report = dict(report, gains=gain_set.to_dict())
-    (out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n")
+    # Strict JSON: a non-finite metric of a diverged rollout is null, as in result.json.
+    (out / "metrics.json").write_text(json.dumps(run_dir.json_safe(report), indent=2) + "\n")
     np.savez(
         out / "traces.npz",
         t=tr["t"],
