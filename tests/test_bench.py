@@ -11,7 +11,9 @@ from exojax.experiments import bench
 
 def test_tiny_benchmark_writes_the_results_contract(tmp_path):
     out = tmp_path / "bench"
-    argv = ["--out", str(out), "--batches", "3", "--cpu-batches", "3", "64", "--steps", "20"]
+    # 3 and 1024 C-engine simulations: with the native loop a step of 64 costs little more than
+    # one of 3 on two cores, so timing noise could hide the growth the crossover is fitted from.
+    argv = ["--out", str(out), "--batches", "3", "--cpu-batches", "3", "1024", "--steps", "20"]
     assert bench.main([*argv, "--repeats", "1", "--no-tune", "--option", "iterations=2"]) == 0
     results = json.loads((out / "results.json").read_text())
     assert results["card"] == results["rows"][0]["device"] and results["card"].startswith("cpu")
@@ -19,8 +21,8 @@ def test_tiny_benchmark_writes_the_results_contract(tmp_path):
         ("mjx", 3),
         ("mujoco", 3),
         ("mujoco_open_loop", 3),
-        ("mujoco", 64),
-        ("mujoco_open_loop", 64),
+        ("mujoco", 1024),
+        ("mujoco_open_loop", 1024),
     ]
     for row in results["rows"]:
         assert row["steps"] == 20 and row["steps_per_s"] > 0
