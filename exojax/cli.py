@@ -161,12 +161,22 @@ def user_errors() -> tuple[type[Exception], ...]:
     )
 
 
+def _error_line(err: Exception) -> str:
+    """`exojax tune: error: ...` where the message names its command already, else
+    `exojax: error: ...`."""
+    text = str(err)
+    command, _, rest = text.partition(": ")
+    if isinstance(err, UsageError) and command.startswith("exojax ") and rest:
+        return f"{command}: error: {rest}"
+    return f"exojax: error: {text}"
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         return {"tune": tune, "evaluate": evaluate}[args.command](args)
     except user_errors() as err:
-        print(f"exojax: error: {err}", file=sys.stderr)
+        print(_error_line(err), file=sys.stderr)
         return EXIT_USAGE
     except OSError as err:  # an --out that cannot be made or written, a file in the way
         print(
