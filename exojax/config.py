@@ -250,6 +250,7 @@ def validate(config: Config) -> Config:
 
 
 def from_dict(raw: dict) -> Config:
+    """A validated Config from a TOML-shaped dict; ConfigError on an unknown table or value."""
     hints = typing.get_type_hints(Config)
     unknown = sorted(set(raw) - set(hints))
     if unknown:

@@ -228,6 +228,11 @@ def callbacks():
 
 
 def table(loop: Loop) -> np.ndarray:
+    """The shared table (HEADER + 3 j + R j,) of `loop`: header, addresses, limits, reference.
+
+    Raises:
+        ValueError: the loop has no joint, more than MAX_JOINTS, or qref is not (R, j).
+    """
     qref = np.atleast_2d(np.asarray(loop.qref, dtype=float))
     n = len(loop.qpos)
     if not 1 <= n <= MAX_JOINTS or qref.shape[1] != n:

@@ -89,6 +89,12 @@ def prepare(
     resume: bool,
     force: bool,
 ) -> None:
+    """Makes `out` ready for a run: checks a resumed one; else (cleared first with `force`) records
+    config.json and run.json (the engine, why, and the predicted seconds).
+
+    Raises:
+        RunError: a resume with another configuration, or on the other engine.
+    """
     if resume:
         if not matches(_stored(out, "config.json"), config):
             raise RunError(
@@ -213,6 +219,7 @@ _HEADER_KEYS = ("method", "iterations", "particles", "seed")
 
 
 def write(out: pathlib.Path, result: dict, history: dict) -> None:
+    """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
     (out / "history.json").write_text(json.dumps(json_safe(history), indent=2) + "\n")
     (out / "result.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
     (out / "gains.yaml").write_text(gains_yaml(result))

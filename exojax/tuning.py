@@ -82,6 +82,7 @@ def choose_backend(
 
 
 def device_name(backend: str) -> str:
+    """Where `backend` runs, as "platform:device kind" (MJX) or "cpu:N cores (...)" (C engine)."""
     if backend == "mjx":
         d = jax.devices()[0]
         return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
