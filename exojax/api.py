@@ -48,6 +48,7 @@ class Result:
 
     @property
     def sides(self) -> str:
+        """The sides: "shared" (one gain set per joint kind) or "separate" (per joint)."""
         return self.data.get("sides", "shared")
 
     def to_dict(self) -> dict:
@@ -79,6 +80,7 @@ class Metrics:
 
     @property
     def diverged(self) -> bool:
+        """Whether the re-simulated rollout diverged (metrics.json's "diverged")."""
         return bool(self.data.get("diverged", False))
 
     def to_dict(self) -> dict:

@@ -92,6 +92,7 @@ def _itae_with_total(itae: dict) -> str:
 
 
 def tune(args) -> int:
+    """`exojax tune`: tune into --out with progress bars, then print the result in one line."""
     from exojax import api, progress  # noqa: PLC0415
 
     config = _tune_config(args)
@@ -125,11 +126,9 @@ def _evaluate_config(args) -> cfg.Config:
 
 
 def evaluate(args) -> int:
-    from exojax import (  # noqa: PLC0415
-        api,
-        evaluation,  # noqa: PLC0415
-        gainset,
-    )
+    """`exojax evaluate`: re-simulate the gains, write metrics.json and traces.npz; 0, or 1 if it
+    diverged."""
+    from exojax import api, evaluation, gainset  # noqa: PLC0415
 
     gain_set = gainset.load(args.gains)
     config = _evaluate_config(args)
@@ -162,6 +161,7 @@ def user_errors() -> tuple[type[Exception], ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit status (2 for bad input, 130 when interrupted)."""
     try:
         args = parser().parse_args(argv)
         return {"tune": tune, "evaluate": evaluate}[args.command](args)

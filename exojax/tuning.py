@@ -188,8 +188,8 @@ class _Loop:
         center = jnp.asarray(swarm.swarm_center(jnp.asarray(zn_gains, jnp.float32), mode))
         self.state = swarm.init(key_init, center, config.swarm)
         self.key = key
-        # The lowest-total gain set yet rolled out as one set (the first is Z-N itself).
-        # float64 whatever the engine, so that a restored record compares as the live one did.
+        # The lowest-total gain set yet rolled out as one set (the first is Z-N itself). Its ITAE
+        # is float64 whatever the engine, so that a restored record compares as the live one did.
         self.combined = {"gains": np.asarray(zn_gains, np.float32), "itae": np.full(groups, np.inf)}
         self.names = swarm_names(mode, groups)
         self.history = {
