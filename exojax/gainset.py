@@ -77,6 +77,7 @@ class GainSet:
 
     @property
     def groups(self) -> int:
+        """K: 3 (one set per joint kind) or 6 (one per joint)."""
         return self.values.shape[0]
 
     @property
@@ -86,6 +87,7 @@ class GainSet:
 
     @property
     def names(self) -> tuple[str, ...]:
+        """The groups' names, row by row (`group_names`)."""
         return group_names(self.groups)
 
     def per_joint(self) -> np.ndarray:

@@ -68,6 +68,8 @@ _logger = logging.getLogger(__name__)
 
 
 class Result(NamedTuple):
+    """What `run` returns for a batch of n simulations of j joints."""
+
     itae: np.ndarray  # (n, j) ITAE per simulation and joint
     diverged: np.ndarray  # (n,) bool: the divergence rule fired, the engine warned or failed
     records: dict  # field -> (n, T, ...) recorded after each step (`Batch.rollout`'s)
@@ -181,6 +183,7 @@ def run(
         Result: ITAE (n, j) of the samples t_k = k dt, k < steps; which diverged; the records.
 
     Raises:
+        ValueError: gains are not (n, j, 3).
         RuntimeError: the native loop is unavailable (check `available()` first).
     """
     gains = np.asarray(gains, dtype=float)
