@@ -88,11 +88,7 @@ def _tune(config, path: pathlib.Path, zn_result: dict, name: str) -> dict:
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
     """The C engine's metrics for a gain set (its table form), written as `python -m exojax
     evaluate` does."""
-    from exojax import (  # noqa: PLC0415
-        api,
-        evaluation,  # noqa: PLC0415
-        gainset,
-    )
+    from exojax import api, evaluation, gainset  # noqa: PLC0415
 
     metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
     evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
