@@ -131,7 +131,7 @@ def _run_numpy(task: Task, gains: np.ndarray, nthread: int, record: bool):
 def evaluate(
     task: Task, gains: np.ndarray, nthread: int = 0, native_loop: bool | None = None
 ) -> np.ndarray:
-    """ITAE per particle and joint kind.
+    """ITAE per particle and gain group (joint kind or joint).
 
     Args:
         task: the prepared task.
