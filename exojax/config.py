@@ -43,9 +43,10 @@ class ConfigError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
-    # "per_joint": one swarm per joint kind sharing one rollout per particle (the paper's);
-    # "cooperative": the same swarms, each particle scored with the other joints at their bests
-    # (3x the rollouts); "joint": one swarm over all nine gains, scored by the total.
+    # "per_joint": one swarm per joint kind (per joint with separate sides) sharing one rollout
+    # per particle (the paper's); "cooperative": the same swarms, each particle scored with the
+    # others at their bests (K times the rollouts); "joint": one swarm over all the gains (9, or
+    # 18 with separate sides), scored by the total.
     mode: str = "per_joint"
     seed: int = 0
     backend: str = "auto"
