@@ -182,19 +182,19 @@ def make_rollout(
 
 
 def make_evaluate(task: Task, unroll: int = 1, precision: str = MATMUL_PRECISION):
-    """`evaluate(device, gains (P, 3, 3)) -> ITAE (P, 3)`, jitted and vmapped over particles."""
+    """`evaluate(device, gains (P, K, 3)) -> ITAE (P, K)`, jitted and vmapped over particles."""
     rollout = make_rollout(task, unroll=unroll, precision=precision)
     return jax.jit(jax.vmap(rollout, in_axes=(None, 0)))
 
 
 def evaluate(task: Task, gains, device: Device | None = None) -> np.ndarray:
-    """ITAE (P, 3) of gains (P, 3, 3); convenience wrapper that compiles on each call."""
+    """ITAE (P, K) of gains (P, K, 3), K = 3 or 6; a convenience that compiles on each call."""
     device = put(task) if device is None else device
     return np.asarray(make_evaluate(task)(device, jnp.asarray(gains)))
 
 
 def traces(task: Task, gains, device: Device | None = None) -> dict:
-    """Full traces of one gain set (3, 3), in the C-engine rollout's format."""
+    """Full traces of one gain set (K, 3), K = 3 or 6, in the C-engine rollout's format."""
     device = put(task) if device is None else device
     score, (q, u, tau) = jax.jit(make_rollout(task, record=True))(device, jnp.asarray(gains))
     return {
