@@ -95,6 +95,8 @@ class Geometry:
 
 
 def geometry(subject: anthropometry.Subject, exo: ExoFrame) -> Geometry:
+    """`subject`'s segment lengths, ankle and hip heights (fractions of its height), and the
+    heel (the exoskeleton's fraction of the foot)."""
     thigh = anthropometry.segment(subject, "thigh").length
     shank = anthropometry.segment(subject, "shank").length
     foot = anthropometry.segment(subject, "foot").length
@@ -110,6 +112,7 @@ def geometry(subject: anthropometry.Subject, exo: ExoFrame) -> Geometry:
 
 
 def total_mass(subject: anthropometry.Subject, exo: ExoFrame) -> float:
+    """The subject's mass and the exoskeleton's (waist, and both legs' links and motors), kg."""
     exo_mass = exo.waist_mass + 2 * (
         exo.femur_bar_mass
         + exo.knee_motor_mass
