@@ -23,6 +23,8 @@ from exojax.config import MJX_IMPLS
 
 
 class Choice(NamedTuple):
+    """The engine to run on, why, and the predictions behind it."""
+
     backend: str  # "mjx" | "mujoco"
     reason: str
     predicted_s: dict  # backend -> predicted wall seconds (absent where there is no figure)
