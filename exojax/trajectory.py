@@ -55,6 +55,7 @@ class GaitCycle:
 
     @property
     def symmetric(self) -> bool:
+        """Whether the right leg plays the left's angles half a cycle later (no right columns)."""
         return self.right is None
 
 
