@@ -8,8 +8,9 @@ condensed per accelerator into `exojax/throughput.json` by `condense`:
   throughput; and the compile time of its first call, paid once.
 - The C engine: `mujoco.batch` gives each thread whole simulations, so a physics step of B
   simulations on n threads takes ceil(B / n) rounds of one thread's step, plus a fixed cost per
-  step (the PID law in NumPy between steps, the threads' hand-over). Both are fitted to the same
-  run's C-engine rows (the host of the measured accelerator).
+  step (the threads' hand-over; on the NumPy fallback also the PID law between steps). Both are
+  fitted to the C-engine rows of the accelerator's host, from the same run or from a later run of
+  that host kind (`entry`).
 
 Pure: the table comes in as a dict, the answer goes out with the reason and both predictions.
 """
