@@ -317,3 +317,10 @@ def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
         assert report["subject"] == simulated
         totals.append(report["itae"]["total"])
     assert totals[0] != totals[1]
+
+
+def test_every_shipped_experiment_loads_and_builds_its_task():
+    """Each experiments/*.toml is a valid configuration whose model and reference build."""
+    for path in sorted((ROOT / "experiments").glob("*.toml")):
+        task = config.build_task(config.load(path))
+        assert task.steps > 0 and np.isfinite(task.qref).all(), path
