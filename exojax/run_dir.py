@@ -7,6 +7,7 @@ Every refusal is a `RunError`, one line for the user, raised before a file is to
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import pathlib
@@ -93,7 +94,8 @@ def prepare(
     config.json and run.json (the engine, why, and the predicted seconds).
 
     Raises:
-        RunError: a resume with another configuration, or on the other engine.
+        RunError: a resume with another configuration, on the other engine, or with an input file
+            (the gait CSV, the MJCF) whose content changed since the run started.
     """
     if resume:
         if not matches(_stored(out, "config.json"), config):
@@ -101,6 +103,14 @@ def prepare(
                 f"{out} was started with another configuration; resume it with the "
                 "same config and options, or --force to start over"
             )
+        # config.json names the input files by path only: their content must be the same too.
+        stored = _stored(out, "run.json").get("inputs", {}) if (out / "run.json").exists() else {}
+        for path, digest in input_digests(config).items():
+            if stored.get(path, digest) != digest:
+                raise RunError(
+                    f"{path} has changed since the run in {out} started: restore it, or --force "
+                    "to start over"
+                )
         # float32 MJX and the float64 C engine take different paths: a resume on the other
         # engine would not end where the run would have.
         started_on = started_backend(out)
@@ -121,7 +131,15 @@ def prepare(
     run_info = {"backend": choice.backend, "why": choice.reason}
     if choice.predicted_s:
         run_info["predicted_s"] = choice.predicted_s
+    if inputs := input_digests(config):
+        run_info["inputs"] = inputs
     (out / "run.json").write_text(json.dumps(run_info, indent=2) + "\n")
+
+
+def input_digests(config: cfg.Config) -> dict:
+    """{path: sha256} of the files a configuration reads (its gait CSV, its MJCF)."""
+    paths = [p for p in (config.gait.file, config.model.file) if p]
+    return {p: hashlib.sha256(pathlib.Path(p).read_bytes()).hexdigest() for p in paths}
 
 
 def json_safe(value):

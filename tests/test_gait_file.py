@@ -336,3 +336,28 @@ def test_cli_refuses_a_gait_outside_the_joint_range_before_writing(tmp_path, cap
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "far.csv line 5, column ankle: 35 deg is outside" in err
     assert not out.exists()
+
+
+def test_a_resume_refuses_a_gait_file_changed_since_the_run_started(tmp_path, capsys):
+    """config.json names the gait file by path; its content is recorded too, so a kill, an edit of
+    the file and --resume is one line and exit 2 (the run untouched), and the restored file
+    resumes."""
+    from exojax import tuning
+
+    gait = tmp_path / "gait.csv"
+    original = (ROOT / "experiments" / "example_gait.csv").read_text()
+    gait.write_text(original)
+    toml = tmp_path / "run.toml"
+    toml.write_text(
+        '[run]\nsteps = 30\nbackend = "mujoco"\n[gait]\nfile = "gait.csv"\n'
+        "[swarm]\nparticles = 2\niterations = 3\n"
+    )
+    out = tmp_path / "run"
+    assert tuning.run(config.load(toml), out, stop_after=1) == {}
+    gait.write_text(original + "# edited\n")
+    argv = ["tune", "--config", str(toml), "--out", str(out), "--resume"]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has changed since the run" in err[0], err
+    gait.write_text(original)
+    assert cli.main(argv) == 0
