@@ -28,7 +28,7 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         "total", "diverged": true where the rollout diverged, the "subject" simulated or the
         user's "model_file") and the traces.
     """
-    gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
+    gain_set = gainset.coerce(gains)
     task = build_task(config)
     if backend == "mjx":
         from exojax import rollout_mjx  # noqa: PLC0415
@@ -57,7 +57,7 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
 
 def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
     """metrics.json (the report and the gains) and traces.npz into `out`."""
-    gain_set = gains if isinstance(gains, gainset.GainSet) else gainset.from_array(gains)
+    gain_set = gainset.coerce(gains)
     out.mkdir(parents=True, exist_ok=True)
     report = dict(report, gains=gain_set.to_dict())
     # Strict JSON: a non-finite metric of a diverged rollout is null, as in result.json.
