@@ -50,13 +50,14 @@ class Progress:
         self._every = max(1, round(every * self.total))
         self._next = self._every
         self._start = time.perf_counter()
-        self._first_done = None  # (time, steps) when this invocation first reported
+        # Steps done before this invocation's first: a resumed run's rate counts its own only.
+        self._done_before = None
 
     def update(self, done: int, **status) -> None:
         """`done` steps finished so far (a resumed run starts above 0); `status` is shown."""
         now = time.perf_counter()
-        if self._first_done is None:
-            self._first_done = (self._start, done - 1 if done > 0 else 0)
+        if self._done_before is None:
+            self._done_before = max(done - 1, 0)
         if self._bar is not None:
             self._bar.update(done - self._bar.n)
             if status:
@@ -66,13 +67,12 @@ class Progress:
             return
         while self._next <= done:
             self._next += self._every
-        t0, done0 = self._first_done
-        rate = (done - done0) / max(now - t0, 1e-9)
+        rate = (done - self._done_before) / max(now - self._start, 1e-9)
         left = (self.total - done) / rate if rate > 0 else float("nan")
         line = f"{self.desc}: {done}/{self.total} ({100 * done / self.total:.0f} %)"
         if status:
             line += f"  {_format(status)}"
-        line += f"  {_interval(now - t0)} elapsed"
+        line += f"  {_interval(now - self._start)} elapsed"
         if done < self.total:
             line += f", {_interval(left)} left"
         self.stream.write(line + "\n")
