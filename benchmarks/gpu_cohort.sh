@@ -8,10 +8,11 @@
 #   WARP_PARTS="a b c" bash benchmarks/gpu_cohort.sh warp   # the same MJX rows on Warp's kernels
 #   ITERATIONS=10 IMPL=jax bash benchmarks/gpu_cohort.sh tune   # the per_patient cohort run
 #                                             # (experiments/cohort-gpu.toml) with fewer iterations
+#   bash benchmarks/gpu_cohort.sh all         # rows, then tune in what is left of one call
 #
 # Wheels and warp's parts as benchmarks/gpu_setup.sh describes; figures land in $OUT as each ends.
 set -u
-stage=${1:?usage: bash benchmarks/gpu_cohort.sh rows|warp|tune}
+stage=${1:?usage: bash benchmarks/gpu_cohort.sh rows|warp|tune|all}
 . benchmarks/gpu_setup.sh
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee -a "$log"
 bench="python3 -m exojax.experiments.bench --batches --cpu-batches --no-tune --cohort --repeats 2"
@@ -27,6 +28,12 @@ case $stage in
   warp)
     section cohort_mjx_warp 400 $bench $sizes --out /tmp/cw --cohort-backends mjx --cohort-impl warp
     cp /tmp/cw/results.json "$out/cohort_mjx_warp.json"
+    ;;
+  all)
+    # When one call may be all there is: the rows, then the tune in what is left of the call
+    # (cut by its limit, its log still has the Z-N stage's time and each iteration's).
+    MJX_LIMIT=${MJX_LIMIT:-250} C_LIMIT=${C_LIMIT:-150} bash "$0" rows
+    LIMIT=$((${CALL_S:-580} - SECONDS)) ITERATIONS=${ITERATIONS:-10} bash "$0" tune
     ;;
   tune)
     sed -e "s/^iterations = .*/iterations = ${ITERATIONS:-150}/" \

@@ -185,6 +185,9 @@ def make_evaluator(
         one_call: one engine call for all scenarios (True), or the reference: one compiled
             program and call per scenario (False; MJX on one device).
         devices: MJX: the JAX devices to split the batch over; None takes all of them.
+
+    The one-call MJX evaluator also has `score.collectives(gains)`: the cross-device operations
+    compiled into that call (`exojax.sharding.collectives`).
     """
     if backend == "mujoco":
         return lambda gains, stream=None: evaluate(
@@ -194,7 +197,12 @@ def make_evaluator(
         from exojax import scenarios_mjx  # noqa: PLC0415  (MJX loads only where it runs)
 
         score = scenarios_mjx.make_evaluator(scenarios, impl, batch, devices)
-        return lambda gains, stream=None: score(_check_gains(scenarios, gains), stream)
+
+        def checked(gains, stream=None):
+            return score(_check_gains(scenarios, gains), stream)
+
+        checked.collectives = score.collectives
+        return checked
     return _make_each_mjx(scenarios, impl, batch)
 
 

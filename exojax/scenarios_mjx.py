@@ -218,6 +218,39 @@ def make_program(task, axes: rollout_mjx.Device, impl: str = "jax", **rollout_op
     return jax.vmap(jax.vmap(rollout, in_axes=(None, 0)), in_axes=(axes, 0))
 
 
+def split_program(program, stacked: Stacked, mesh, split_axis: int, inner: bool):
+    """(jitted program, device arrays) that roll each device's share of the batch out alone.
+
+    The program runs under `jax.shard_map`: every device sees its block of the gains (split
+    along `split_axis`) and, where the scenarios are the axis split, its block of every stacked
+    model leaf; the shared leaves are whole on every device. Each device's vmapped loops (the
+    physics step's solver iterates until every simulation in the batch has converged) then
+    test their own simulations only: under jit's automatic partitioning the same program
+    compiles those loop conditions into an all-reduce over the devices at every solver trip,
+    which makes every device wait for the slowest each step (`sharding.collectives` counts).
+    """
+    scenario_axis = 1 if inner else 0
+    model_axis = 0 if split_axis == scenario_axis else None  # the stacked leaves' own axis 0
+    specs = jax.tree_util.tree_map(
+        lambda x, axis: sharding.spec(np.ndim(x), None if axis is None else model_axis),
+        stacked.device,
+        stacked.axes,
+    )
+    device = jax.tree_util.tree_map(
+        lambda x, s: jax.device_put(x, jax.sharding.NamedSharding(mesh, s)), stacked.device, specs
+    )
+    split = jax.shard_map(
+        program,
+        mesh=mesh,
+        in_specs=(specs, sharding.spec(4, split_axis)),
+        out_specs=sharding.spec(3, split_axis),
+        # MJX's conditionals mix per-device and shared values in ways the replication check
+        # refuses; the program holds no collective for it to guard.
+        check_vma=False,
+    )
+    return jax.jit(split), device
+
+
 def make_evaluator(
     scenarios, impl: str = "jax", batch: int | None = None, devices=None, **rollout_options
 ):
@@ -258,38 +291,46 @@ def make_evaluator(
             if mesh is None:
                 compiled[key] = jax.jit(program), stacked.device
             else:
-                out = sharding.split(mesh, 3, split_axis)
-                device = jax.device_put(stacked.device, sharding.replicated(mesh))
-                compiled[key] = jax.jit(program, out_shardings=out), device
+                compiled[key] = split_program(program, stacked, mesh, split_axis, inner)
         fn, device = compiled[key]
         if stream is not None:
             noisy = with_noise(base, [t.noise(stream) for t in tasks])
             noise = pad_scenarios(noisy, scenario_count).device.noise
             if mesh is not None:  # placed as the leaf it replaces, so jit reuses its program
-                noise = jax.device_put(noise, sharding.replicated(mesh))
+                noise = jax.device_put(noise, device.noise.sharding)
             device = device._replace(noise=noise)
         return fn, device
 
-    def score(gains, stream=None):
+    def call(gains, stream):
+        """(jitted program, device arrays, gains placed) for one call, and how to read back."""
         gains = np.asarray(gains, dtype=np.float32)
         if gains.ndim != 4 or gains.shape[0] != n or gains.shape[-1] != 3:
             raise ValueError(f"gains must be ({n}, P, K, 3), got {gains.shape}")
-        p = gains.shape[1]
         if inner:
             gains = gains.swapaxes(0, 1)  # (P, S, K, 3)
         if mesh is None:
             fn, device = placed(n, None, stream)
-            out = np.asarray(fn(device, jnp.asarray(gains)), dtype=float)
-        else:
-            split_axis, length = sharding.plan(gains.shape[:2], count)
-            gains = sharding.pad(gains, split_axis, length)
-            scenario_axis = 1 if inner else 0
-            scenario_count = length if split_axis == scenario_axis else n
-            fn, device = placed(scenario_count, split_axis, stream)
-            gains = jax.device_put(gains, sharding.split(mesh, 4, split_axis))
-            out = sharding.to_host(fn(device, gains)).astype(float)
+            return fn, device, jnp.asarray(gains)
+        split_axis, length = sharding.plan(gains.shape[:2], count)
+        gains = sharding.pad(gains, split_axis, length)
+        scenario_axis = 1 if inner else 0
+        scenario_count = length if split_axis == scenario_axis else n
+        fn, device = placed(scenario_count, split_axis, stream)
+        return fn, device, jax.device_put(gains, sharding.split(mesh, 4, split_axis))
+
+    def score(gains, stream=None):
+        p = np.shape(gains)[1]
+        fn, device, placed_gains = call(gains, stream)
+        out = sharding.to_host(fn(device, placed_gains)).astype(float)
         if inner:
             out = out.swapaxes(0, 1)
         return out[:n, :p]
 
+    def collectives(gains, stream=None) -> dict:
+        """The cross-device operations XLA compiled into the call that scores `gains`
+        (`sharding.collectives`); every count 0 where each device rolls out its share alone."""
+        fn, device, placed_gains = call(gains, stream)
+        return sharding.collectives(fn.lower(device, placed_gains).compile().as_text())
+
+    score.collectives = collectives
     return score

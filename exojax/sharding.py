@@ -23,6 +23,7 @@ gathers the scored batch back to every process.
 from __future__ import annotations
 
 import os
+import re
 
 import jax
 import numpy as np
@@ -74,16 +75,42 @@ def pad(x, axis: int, length: int):
     return xp.concatenate([x, first], axis=axis)
 
 
+def spec(ndim: int, axis: int | None) -> PartitionSpec:
+    """An array of `ndim` dimensions split along `axis` over the "batch" mesh (None: whole)."""
+    names = [None] * ndim
+    if axis is not None:
+        names[axis] = AXIS
+    return PartitionSpec(*names)
+
+
 def split(mesh: jax.sharding.Mesh, ndim: int, axis: int) -> NamedSharding:
     """An array of `ndim` dimensions split over the mesh along `axis`."""
-    spec = [None] * ndim
-    spec[axis] = AXIS
-    return NamedSharding(mesh, PartitionSpec(*spec))
+    return NamedSharding(mesh, spec(ndim, axis))
 
 
 def replicated(mesh: jax.sharding.Mesh) -> NamedSharding:
     """An array whole on every device of the mesh."""
     return NamedSharding(mesh, PartitionSpec())
+
+
+# XLA's cross-device operations, as compiled HLO names them (an async pair as "<op>-start").
+COLLECTIVES = (
+    "all-gather",
+    "all-reduce",
+    "reduce-scatter",
+    "all-to-all",
+    "collective-permute",
+    "collective-broadcast",
+)
+
+
+def collectives(hlo_text: str) -> dict[str, int]:
+    """How many of each cross-device operation a compiled program's HLO text holds.
+
+    Counts the instructions (`= <shape> all-gather(`, or its `-start` half), not names that
+    merely mention one.
+    """
+    return {op: len(re.findall(rf"\s{op}(?:-start)?\(", hlo_text)) for op in COLLECTIVES}
 
 
 def to_host(x) -> np.ndarray:

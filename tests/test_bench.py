@@ -187,9 +187,18 @@ def test_cohort_rows_time_own_models_beside_one_shared_model(tmp_path):
     ]
     for row in rows:
         assert row["steps"] == 20 and row["s_per_iteration"] > 0 and row["finite_fraction"] == 1
+        assert row["devices"] == 1 and "collectives" not in row
     assert rows[0]["throughput_vs_shared"] == pytest.approx(
         rows[1]["s_per_iteration"] / rows[0]["s_per_iteration"]
     )
+
+
+def test_more_cohort_devices_than_jax_sees_is_one_line(tmp_path, capsys):
+    argv = ["--out", str(tmp_path / "b"), "--batches", "--cpu-batches", "--no-tune", "--cohort"]
+    more = ["--cohort-patients", "2", "--cohort-backends", "mjx", "--cohort-devices", "1", "64"]
+    assert bench.main([*argv, *more, "--steps", "5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cohort-devices 64" in err[0], err
 
 
 def test_cohort_patients_span_the_fit_range():

@@ -209,13 +209,14 @@ precision = 0.1
 """
 
 # The cohort CLI on however many host devices XLA_FLAGS made, recording the size of every mesh
-# the MJX evaluator built (1 where it built none), so that the test sees the batch was split.
+# the MJX evaluator built (1 where it built none), so that the test sees the batch was split,
+# and the cross-device operations compiled into each evaluator's call (its last one's shapes).
 SHARDED_COHORT = """
 import json, sys
 import jax
 jax.config.update("jax_compilation_cache_dir", sys.argv[1])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
-from exojax import cli, sharding
+from exojax import cli, scenarios_mjx, sharding
 assert jax.device_count() == int(sys.argv[4]), jax.devices()
 meshes, batch_mesh = [], sharding.batch_mesh
 def recorded(devices=None):
@@ -223,14 +224,25 @@ def recorded(devices=None):
     meshes.append(1 if mesh is None else mesh.size)
     return mesh
 sharding.batch_mesh = recorded
+made, make_evaluator = [], scenarios_mjx.make_evaluator
+def recording(*args, **kwargs):
+    score, last = make_evaluator(*args, **kwargs), {}
+    def scored(gains, stream=None):
+        last["gains"] = gains
+        return score(gains, stream)
+    scored.collectives = score.collectives
+    made.append((score, last))
+    return scored
+scenarios_mjx.make_evaluator = recording
 assert cli.main(["cohort", "--config", sys.argv[2], "--out", sys.argv[3]]) == 0
-print(json.dumps(meshes))
+collectives = [score.collectives(last["gains"]) for score, last in made]
+print(json.dumps([meshes, collectives]))
 """
 
 
-def _cohort_on(devices: int, folder: pathlib.Path) -> tuple[dict, list]:
-    """The tiny cohort run by the CLI in a subprocess on `devices` host devices: cohort.json
-    and the sizes of the meshes its evaluators split over."""
+def _cohort_on(devices: int, folder: pathlib.Path) -> tuple[dict, list, list]:
+    """The tiny cohort run by the CLI in a subprocess on `devices` host devices: cohort.json,
+    the sizes of the meshes its evaluators split over and the collectives in their calls."""
     env = dict(
         os.environ,
         XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}",
@@ -248,8 +260,8 @@ def _cohort_on(devices: int, folder: pathlib.Path) -> tuple[dict, list]:
         env=env,
     )
     assert done.returncode == 0, done.stderr[-3000:]
-    meshes = json.loads(done.stdout.strip().splitlines()[-1])
-    return json.loads((out / "cohort.json").read_text()), meshes
+    meshes, collectives = json.loads(done.stdout.strip().splitlines()[-1])
+    return json.loads((out / "cohort.json").read_text()), meshes, collectives
 
 
 def _numbers(tree, path: str = "") -> dict:
@@ -263,16 +275,32 @@ def _numbers(tree, path: str = "") -> dict:
     return {}
 
 
+def test_collectives_are_counted_as_instructions_not_names():
+    hlo = """
+  %a = f32[4]{0} all-gather(f32[1]{0} %x), dimensions={0}
+  %b = pred[] all-reduce(pred[] %y), to_apply=%or, metadata={op_name="all-gather(x)"}
+  %c = (f32[1], f32[4]) all-gather-start(f32[1]{0} %z)
+  %d = f32[4]{0} add(f32[4]{0} %all-reduce.2, f32[4]{0} %a)
+"""
+    counts = sharding.collectives(hlo)
+    assert counts["all-gather"] == 2 and counts["all-reduce"] == 1
+    assert sum(counts.values()) == 3
+
+
 def test_a_cohort_on_four_devices_ends_as_on_one(tmp_path):
     """The cohort's MJX batch split over 4 host devices gives every patient the gains and ITAE
     it gets on one device: the per-patient tunes, the robust set and the held-out scores."""
     (tmp_path / "patients.csv").write_text(COHORT_PATIENTS)
     (tmp_path / "held.csv").write_text(COHORT_HELD)
     (tmp_path / "cohort.toml").write_text(COHORT_TOML)
-    one, one_meshes = _cohort_on(1, tmp_path)
-    four, four_meshes = _cohort_on(4, tmp_path)
-    # Both evaluators of the batch (the iterations' and the final sets') split over all four.
+    one, one_meshes, _ = _cohort_on(1, tmp_path)
+    four, four_meshes, four_collectives = _cohort_on(4, tmp_path)
+    # Both evaluators of the batch (the iterations' and the final sets') split over all four,
+    # and each device rolls its share out alone: no cross-device operation in either call
+    # (jit's own partitioning of the same program holds an all-reduce in the solver's loop).
     assert one_meshes == [1, 1] and four_meshes == [4, 4]
+    assert len(four_collectives) == 2
+    assert all(count == 0 for ops in four_collectives for count in ops.values()), four_collectives
     assert sorted(one["per_patient"]) == ["a", "b", "c", "d", "default", "e"]
     for key in ("per_patient", "robust", "held_out"):
         expected, got = _numbers(one[key]), _numbers(four[key])

@@ -18,6 +18,7 @@ horizon of `--steps`) x particles scored in one engine call, `s_per_iteration` p
 on JAX's kernels, on Warp's where installed beside an accelerator, the C engine on every core),
 each for the patients' own models and, timed in turn with it, the same batch on one shared model;
 `throughput_vs_shared` is their ratio (`--option` applies to the throughput rows only).
+`--cohort-devices 1 2 4` times MJX's rows on the first 1, 2 and 4 devices in turn (default: all).
 """
 
 from __future__ import annotations
@@ -302,11 +303,22 @@ def cohort_engines(backends, accelerator: bool, impl: str | None = None) -> list
 
 
 def bench_cohort(
-    patients, particles: int, steps: int, repeats: int, engines, save=lambda rows: None
+    patients,
+    particles: int,
+    steps: int,
+    repeats: int,
+    engines,
+    save=lambda rows: None,
+    device_counts=(None,),
 ) -> list[dict]:
     """Seconds per iteration (one call scoring patients x particles) on each engine, for the
     patients' own models and, timed in turn with it, the same batch on ONE shared model (the
-    first patient's, repeated): their ratio is what per-scenario model fields cost."""
+    first patient's, repeated): their ratio is what per-scenario model fields cost.
+
+    MJX's rows run once per entry of `device_counts`: the batch split over the first that many
+    JAX devices (None: all of them); a split row records the cross-device operations compiled
+    into its call (`exojax.sharding.collectives`).
+    """
     from exojax import scenarios  # noqa: PLC0415
 
     rows = []
@@ -317,25 +329,31 @@ def bench_cohort(
         build = time.perf_counter() - start
         gains = particle_gains(n * particles).reshape(n, particles, 3, 3)
         for backend, impl in engines:
-            label = _engine_label(backend)
-            pair = []
-            for models, batch_of in (("per_scenario", own), ("shared", shared)):
-                start = time.perf_counter()
-                score = scenarios.make_evaluator(
-                    batch_of, backend, impl if backend == "mjx" else "jax", batch=particles
-                )
-                setup = time.perf_counter() - start
-                start = time.perf_counter()
-                itae = score(gains)  # compiles on MJX; starts the batch's threads on the C engine
-                first = time.perf_counter() - start
-                pair.append((models, score, setup, first, itae))
-            walls = interleaved_medians([lambda f=p[1], g=gains: f(g) for p in pair], repeats)
-            for (models, _, setup, first, itae), wall in zip(pair, walls, strict=True):
-                rows.append(
-                    {
+            for count in device_counts if backend == "mjx" else (None,):
+                devices = _first_devices(count) if backend == "mjx" else None
+                label = _engine_label(backend, devices)
+                pair = []
+                for models, batch_of in (("per_scenario", own), ("shared", shared)):
+                    start = time.perf_counter()
+                    score = scenarios.make_evaluator(
+                        batch_of,
+                        backend,
+                        impl if backend == "mjx" else "jax",
+                        batch=particles,
+                        devices=devices,
+                    )
+                    setup = time.perf_counter() - start
+                    start = time.perf_counter()
+                    itae = score(gains)  # compiles on MJX; starts the C engine's threads
+                    first = time.perf_counter() - start
+                    pair.append((models, score, setup, first, itae))
+                walls = interleaved_medians([lambda f=p[1], g=gains: f(g) for p in pair], repeats)
+                for (models, score, setup, first, itae), wall in zip(pair, walls, strict=True):
+                    row = {
                         "backend": backend,
                         "mjx_impl": impl,
                         "device": label,
+                        "devices": len(devices) if devices else 1,
                         "models": models,
                         "patients": n,
                         "particles": particles,
@@ -347,26 +365,39 @@ def bench_cohort(
                         "setup_s": setup + build,
                         "finite_fraction": float(np.isfinite(itae).all(axis=-1).mean()),
                     }
+                    if devices and len(devices) > 1:
+                        row["collectives"] = score.collectives(gains)
+                    rows.append(row)
+                own_row, shared_row = rows[-2], rows[-1]
+                ratio = shared_row["s_per_iteration"] / own_row["s_per_iteration"]
+                own_row["throughput_vs_shared"] = ratio
+                save(rows)
+                print(
+                    f"cohort {backend}/{impl} {n} x {particles} on {own_row['devices']}"
+                    f" device(s): {own_row['s_per_iteration']:.3f} s an iteration,"
+                    f" {own_row['throughput_vs_shared']:.2f}x the shared model's throughput",
+                    flush=True,
                 )
-            own_row, shared_row = rows[-2], rows[-1]
-            ratio = shared_row["s_per_iteration"] / own_row["s_per_iteration"]
-            own_row["throughput_vs_shared"] = ratio
-            save(rows)
-            print(
-                f"cohort {backend}/{impl} {n} x {particles}: {own_row['s_per_iteration']:.3f} s"
-                f" an iteration, {own_row['throughput_vs_shared']:.2f}x the shared model's"
-                " throughput",
-                flush=True,
-            )
     return rows
 
 
-def _engine_label(backend: str) -> str:
+def _first_devices(count: int | None) -> list:
+    """The first `count` JAX devices (None: all of them)."""
+    import jax  # noqa: PLC0415
+
+    devices = jax.devices()
+    if count is not None and count > len(devices):
+        raise lifecycle.RunError(f"--cohort-devices {count}: JAX sees {len(devices)} device(s)")
+    return devices if count is None else devices[:count]
+
+
+def _engine_label(backend: str, devices=None) -> str:
     if backend == "mujoco":
         return f"cpu:{os.cpu_count()} threads"
     from exojax import tuning  # noqa: PLC0415
 
-    return tuning.device_name("mjx")
+    name = tuning.device_name("mjx")
+    return name if not devices or len(devices) < 2 else f"{len(devices)} x {name}"
 
 
 GPU_BATCHES = [30, 256, 1024, 4096, 16384]
@@ -457,6 +488,13 @@ def parser() -> OneLineParser:
         help="engines of the cohort rows (MJX: JAX's kernels, and Warp's where installed)",
     )
     p.add_argument(
+        "--cohort-devices",
+        type=positive_int("--cohort-devices"),
+        nargs="+",
+        help="MJX's cohort rows split over the first N devices, a row set per N (default: all"
+        " of them)",
+    )
+    p.add_argument(
         "--cohort-impl",
         choices=cfg.MJX_IMPLS,
         help="the MJX rows on this implementation alone (default: JAX's, and Warp's where"
@@ -544,7 +582,13 @@ def run_cohort(args, result: dict, save) -> None:
         save()
 
     bench_cohort(
-        args.cohort_patients, args.cohort_particles, steps, args.repeats, engines, save_cohort
+        args.cohort_patients,
+        args.cohort_particles,
+        steps,
+        args.repeats,
+        engines,
+        save_cohort,
+        args.cohort_devices or (None,),
     )
 
 
@@ -554,6 +598,8 @@ def main(argv=None) -> int:
 
 def _main(argv) -> int:
     args = parser().parse_args(argv)
+    for count in args.cohort_devices or ():
+        _first_devices(count)  # more devices than there are: refused before any row is timed
     if args.batches is None or args.tune_backends is None:
         import jax  # noqa: PLC0415
 
