@@ -2,8 +2,9 @@
 
 A batch of (scenario, particle) simulations is an array whose two leading axes are those two.
 With several devices, one of the two axes is split over a 1-D mesh named "batch"
-(`jax.sharding.NamedSharding`, jit + GSPMD: XLA splits the vmapped rollout and inserts the
-collectives). The axis split is the one that needs fewer padded simulations to become a multiple
+(`jax.sharding.NamedSharding`), and each device rolls its block out alone under
+`jax.shard_map` (`exojax.scenarios_mjx.split_program` says why not jit's own partitioning);
+`collectives` counts the cross-device operations a compiled program holds. The axis split is the one that needs fewer padded simulations to become a multiple
 of the device count (`plan`); the padding rows are copies of a real row, scored and dropped.
 
 The mesh's axis type is `AxisType.Auto`: with `Explicit` axes (`jax.make_mesh`'s default now)
