@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# Test files spread over the cores (at most 4 workers), each file on one worker so that its
+# module fixtures (compiled MJX programs, Z-N results) are built once.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --maxprocesses 4 --dist loadfile
 
 tune: $(STAMP)
 	$(BIN)/python -m exojax tune --config experiments/paper.toml --out runs/paper --backend auto $(TUNE_FLAGS)
