@@ -1,7 +1,8 @@
 """A run's configuration: frozen dataclasses of scalars, read from TOML and checked strictly.
 
 An experiment file (`experiments/*.toml`) has one table per part, each optional:
-`[run]` (mode, sides, seed, backend, steps), `[subject]`, `[gait]`, `[control]`, `[loop]` (the
+`[run]` (mode, sides, seed, backend, steps), `[subject]`, `[gait]`, `[control]` (the objective,
+the derivative filter and the margin floor: `exojax.task.ControlConfig`), `[loop]` (the
 controller's rate, delay, encoder and noise: `exojax.control_loop`), `[swarm]`,
 `[zn]`, `[exo]` (the built-in exoskeleton's masses), `[model]` (a user's own MJCF and its role
 mapping, `[model.joints]` and `[model.actuators]`), `[cohort]` (`python -m exojax cohort`'s
@@ -15,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
+import math
 import pathlib
 import tomllib
 import typing
@@ -244,6 +246,13 @@ def validate(config: Config) -> Config:
             f"control.objective must be one of {', '.join(map(repr, task.OBJECTIVES))}",
         ),
         (config.control.effort_weight >= 0, "control.effort_weight must not be negative"),
+        *(
+            (
+                0 <= getattr(config.control, key) < math.inf,
+                f"control.{key} must be 0 (off) or a positive number",
+            )
+            for key in ("min_gain_margin_db", "min_phase_margin_deg")
+        ),
         *control_loop.checks(config.loop),
         (config.swarm.max_velocity > 0, "swarm.max_velocity must be positive"),
         (config.swarm.bound_scale >= 1, "swarm.bound_scale must be at least 1 (Z-N in bounds)"),

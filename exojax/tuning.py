@@ -30,6 +30,7 @@ from exojax import (
     control_loop,
     engine_choice,
     gainset,
+    margin_floor,
     margins,
     metrics,
     rollout_mujoco,
@@ -100,10 +101,15 @@ def device_name(backend: str) -> str:
     return f"cpu:{os.cpu_count()} cores (MuJoCo C engine)"
 
 
-def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callable, Callable]:
+def make_iteration(
+    task: Task, config: cfg.Config, backend: str, floor: margin_floor.MarginFloor | None = None
+) -> tuple[Callable, Callable]:
     """`(iteration(state, key, k) -> (state, key, itae), score(state, gain sets (n, K, 3)))`.
 
     `score` returns (n, K).
+    With a margin `floor` each rollout's fitness is its ITAE times the floor's factor of its
+    gains (`exojax.margin_floor`), computed on the host from the state before the rollout (it
+    depends on the gains alone); the ITAE returned stays the rollouts' own.
     Every iteration also rolls out the swarms' current bests together (the last row of its
     ITAE): in per-joint mode those bests were each scored beside other swarms' particles, never
     beside each other, and this is the only score of the set that will be used. Iteration k
@@ -116,6 +122,16 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
     def noise_of(k):
         return task.noise(control_loop.tuning_stream(k))
 
+    def penalty_of(state):
+        # The floor's factor of every rollout's gains, the bests rolled out together last
+        # (their factor unused by the update); None without a floor, which leaves the fitness
+        # the ITAE itself.
+        if floor is None:
+            return None
+        gains = swarm.to_gains(state.position, mode, state.global_position, restarts)
+        rows = np.concatenate([np.asarray(gains, float), best_gains(state, config)[None]])
+        return floor.factor(rows)
+
     key_score = jax.random.key(0)  # unused by the scores: the update's draws are discarded
     if backend == "mjx":
         from exojax import rollout_mjx  # noqa: PLC0415  (MJX loads only where it runs)
@@ -126,12 +142,13 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
         rollout = jax.vmap(rollout_mjx.make_rollout(task), in_axes=(None, 0))
 
         @jax.jit
-        def fused(device, state, key):
+        def fused(device, state, key, penalty):
             key, key_update = jax.random.split(key)
             gains = swarm.to_gains(state.position, mode, state.global_position, restarts)
             combined = bests(state, config)
             itae = rollout(device, jnp.concatenate([gains, combined[None]]))
-            fitness = swarm.to_fitness(itae[:-1], mode, restarts)
+            weighted = itae if penalty is None else itae * penalty
+            fitness = swarm.to_fitness(weighted[:-1], mode, restarts)
             return swarm.update(key_update, state, fitness, swarm_config), key, itae
 
         # Arrays made on the host are uncommitted, the iteration's outputs committed to the
@@ -146,7 +163,10 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
             noisy = device
             if k is not None:
                 noisy = rollout_mjx.with_noise(device, jax.device_put(noise_of(k), target))
-            return fused(noisy, *jax.device_put((state, key), target))
+            penalty = penalty_of(state)
+            if penalty is not None:
+                penalty = jnp.asarray(penalty, jnp.float32)
+            return fused(noisy, *jax.device_put((state, key, penalty), target))
 
         def score(state, gain_sets):
             # Each set runs through the compiled iteration as a swarm whose every rollout is that
@@ -170,7 +190,9 @@ def make_iteration(task: Task, config: cfg.Config, backend: str) -> tuple[Callab
         combined = bests(state, config)
         gains = np.asarray(jnp.concatenate([gains, combined[None]]), float)
         itae = rollout_mujoco.evaluate(task, gains, noise=noise_of(k))
-        fitness = swarm.to_fitness(jnp.asarray(itae[:-1], jnp.float32), mode, restarts)
+        penalty = penalty_of(state)
+        weighted = itae if penalty is None else itae * penalty
+        fitness = swarm.to_fitness(jnp.asarray(weighted[:-1], jnp.float32), mode, restarts)
         return update(key_update, state, fitness), key, itae
 
     return host, lambda state, gains: rollout_mujoco.evaluate(task, np.asarray(gains, float))
@@ -225,8 +247,14 @@ class _Loop:
     """What the iterations carry and every checkpoint holds: the swarms, the key, the best set
     rolled out together, and the history (saved beside the checkpoint)."""
 
-    def __init__(self, config: cfg.Config, zn_gains: np.ndarray):
+    def __init__(
+        self,
+        config: cfg.Config,
+        zn_gains: np.ndarray,
+        floor: margin_floor.MarginFloor | None = None,
+    ):
         mode, groups = config.run.mode, len(zn_gains)
+        self.floor = floor  # sets are compared by ITAE times its factor, where there is one
         key = jax.random.key(config.run.seed)
         key, key_init = jax.random.split(key)
         center = jnp.asarray(swarm.swarm_center(jnp.asarray(zn_gains, jnp.float32), mode))
@@ -260,11 +288,19 @@ class _Loop:
         self.combined = {k: np.asarray(v) for k, v in restored["combined"].items()}
         return last + 1
 
+    def weighted_total(self, gains, itae) -> float:
+        """A set's total ITAE, each group's times the floor's factor where there is a floor."""
+        if self.floor is None:
+            return itae.sum()
+        return self.floor.weighted_total(gains, itae)
+
     def record(self, k: int, config: cfg.Config, bests_before, together, seconds, elapsed):
         """Iteration k's history: the swarms' bests, the best set rolled out together, w c1 c2
         (None for CMA-ES, which has no such coefficients). `bests_before` is the gain set the
         iteration rolled out together (`bests` of the state it started from)."""
-        if together.sum() < self.combined["itae"].sum():
+        if self.weighted_total(bests_before, together) < self.weighted_total(
+            self.combined["gains"], self.combined["itae"]
+        ):
             self.combined = {"gains": np.asarray(bests_before, np.float32), "itae": together}
         history = self.history
         history["combined"].append(float(self.combined["itae"].sum()))
@@ -321,8 +357,9 @@ def _run(config, out, task, choice, stop_after, zn_result, progress, zn_progress
     # Z-N is per joint kind: with the sides apart, its gains seed both sides.
     zn_gains = gainset.GainSet(zn.zn_array(zn_result))
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
-    loop = _Loop(config, zn_gains)
-    iteration, score = make_iteration(task, config, choice.backend)
+    floor = margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)
+    loop = _Loop(config, zn_gains, floor)
+    iteration, score = make_iteration(task, config, choice.backend, floor)
     with run_dir.directory(out).checkpoints() as checkpoints:
         start = loop.restore(checkpoints)
         # Time spent by earlier invocations of a resumed run (the pause between is not counted).
@@ -417,7 +454,8 @@ def _finish(out, loop, score, config, task, choice, zn_gains, zn_result, wall_s)
     final = best_gains(loop.state, config)
     candidates = [final, np.asarray(loop.combined["gains"], float), zn_gains]
     itae = score(loop.state, candidates)
-    chosen = int(np.argmin(itae[:2].sum(axis=1)))
+    weighted = itae if loop.floor is None else itae * loop.floor.factor(np.stack(candidates))
+    chosen = int(np.argmin(weighted[:2].sum(axis=1)))
     result = finished_result(
         config,
         task,
@@ -443,7 +481,20 @@ def finished_result(
     result["backend_why"] = choice.reason
     result["controller"] = controller(task)
     result.update(stability_margins(task, config, gains))
+    floor = margin_floor.floor_of(task.control)
+    if floor.on:
+        result["margin_floor"] = floor_record(floor, result["margins"])
     return result
+
+
+def floor_record(floor: margin_floor.Floor, by_group: dict) -> dict:
+    """result.json's `margin_floor`: the floor the run was held to and whether the chosen set
+    meets it, judged by its own margins (`margins`: refined crossings, every loop stable)."""
+    return {
+        "min_gain_margin_db": floor.min_gain_margin_db,
+        "min_phase_margin_deg": floor.min_phase_margin_deg,
+        "met": not margins.flags(by_group, floor.min_gain_margin_db, floor.min_phase_margin_deg),
+    }
 
 
 def stability_margins(task: Task, config: cfg.Config, gains) -> dict:

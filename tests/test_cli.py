@@ -144,6 +144,10 @@ def test_evaluate_writes_metrics_and_traces(tmp_path):
         ("[loop]\ntorque_rate_limit = -1\n", "loop.torque_rate_limit must be 0"),
         ("[control]\nobjective = 'iae'\n", "control.objective must be one of 'itae'"),
         ("[control]\neffort_weight = -0.5\n", "control.effort_weight must not be negative"),
+        ("[control]\nmin_phase_margin_deg = -30\n", "control.min_phase_margin_deg must be 0"),
+        ("[control]\nmin_gain_margin_db = 'six'\n", "control.min_gain_margin_db must be float"),
+        ("[control]\nmin_gain_margin_db = inf\n", "control.min_gain_margin_db must be 0"),
+        ("[control]\nmin_phase_margin_deg = nan\n", "control.min_phase_margin_deg must be 0"),
     ],
 )
 def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):

@@ -1,0 +1,155 @@
+"""Tests of exojax.margin_floor: the grid's margins against exojax.margins' refined ones, the
+penalty factor, and a tune held to a floor."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from exojax import JOINT_KINDS, cli, config, gainset, margin_floor, margins, rollout_mujoco
+
+PERIOD = 2.0  # s, the default gait's cycle
+# Z-N's gains on the paper's subject (zn.run_zn with the default settings, rounded): phase
+# margins near 19 deg at every joint kind, gain margins 18-39 dB.
+ZN = np.array([[110.545, 278.03, 10.988], [83.127, 350.45, 4.9294], [30.18, 285.27, 0.7983]])
+# Grid crossings (log |L| and the phase linear between points) against margins' refined ones.
+GM_TOLERANCE_DB = 0.05
+PM_TOLERANCE_DEG = 0.05
+
+
+@pytest.fixture(scope="module")
+def loops(cycle_task):
+    return margin_floor.make_loops(cycle_task, PERIOD)
+
+
+def _sets():
+    """Z-N, a calm set (Kp / 2, Ki / 10) and sets drawn over the swarm's log box, some of them
+    unstable."""
+    rng = np.random.default_rng(3)
+    drawn = ZN[None] * np.exp(rng.uniform(np.log(1 / 30), np.log(30), (4, 3, 3)))
+    return np.concatenate([ZN[None], (ZN * [0.5, 0.1, 1.0])[None], drawn])
+
+
+def _value(margin):
+    return math.inf if margin is None else margin
+
+
+def test_grid_margins_agree_with_the_refined_ones(cycle_task, loops):
+    """The worst margins of each kind read from the grid equal margins.margins' within the
+    stated tolerance, stability included, on stable and unstable sets alike."""
+    sets = _sets()
+    found = margin_floor.worst(loops, sets)
+    stable_seen = unstable_seen = False
+    for i, gains in enumerate(sets):
+        exact = margins.margins(cycle_task, gains, PERIOD)
+        for g, kind in enumerate(gainset.group_names(3)):
+            want = exact[kind]
+            assert bool(found.stable[i, g]) == want["stable"], (i, kind)
+            stable_seen |= want["stable"]
+            unstable_seen |= not want["stable"]
+            for key, got, tol in (
+                ("gain_margin_db", found.gain_margin_db[i, g], GM_TOLERANCE_DB),
+                ("phase_margin_deg", found.phase_margin_deg[i, g], PM_TOLERANCE_DEG),
+            ):
+                expect = _value(want[key])
+                if math.isinf(expect):
+                    assert math.isinf(got), (i, kind, key)
+                else:
+                    assert got == pytest.approx(expect, abs=tol), (i, kind, key)
+    assert stable_seen and unstable_seen
+
+
+def test_the_factor_is_one_inside_the_floor_and_above_one_past_it(loops):
+    """A calm set keeps 30 deg and 6 dB (factor 1); Z-N's 19 deg falls short of 30 deg at every
+    kind, by the relative shortfall times the weight; an unstable loop counts in full."""
+    floor = margin_floor.MarginFloor(loops, margin_floor.Floor(6.0, 30.0))
+    calm = ZN * [0.5, 0.1, 1.0]
+    np.testing.assert_array_equal(floor.factor(calm[None]), np.ones((1, 3)))
+    zn_factor = floor.factor(ZN[None])[0]
+    pm = floor.worst(ZN[None]).phase_margin_deg[0]
+    np.testing.assert_allclose(zn_factor, 1 + margin_floor.WEIGHT * (30 - pm) / 30)
+    assert (zn_factor > 1).all()
+    unstable = ZN * [30.0, 1.0, 1.0]
+    assert not floor.worst(unstable[None]).stable.any()
+    np.testing.assert_allclose(floor.factor(unstable[None]), 1 + 2 * margin_floor.WEIGHT)
+    # One floor alone: the phase floor off, Z-N's large gain margins meet 6 dB.
+    gm_only = margin_floor.MarginFloor(loops, margin_floor.Floor(6.0, 0.0))
+    np.testing.assert_array_equal(gm_only.factor(ZN[None]), np.ones((1, 3)))
+
+
+def test_separate_sides_take_each_joints_own_loops(loops):
+    """With six sets a joint's factor reads its own loops only, and the shared kind's is the
+    worse of its two legs'."""
+    six = np.concatenate([ZN, ZN * [0.5, 0.1, 1.0]])  # the left leg at Z-N, the right calm
+    floor = margin_floor.MarginFloor(loops, margin_floor.Floor(6.0, 30.0))
+    per_joint = floor.factor(six[None])[0]
+    assert (per_joint[:3] > 1).all() and (per_joint[3:] == 1).all()
+    shared = floor.worst(ZN[None]).phase_margin_deg[0]
+    np.testing.assert_allclose(
+        shared, np.minimum(*floor.worst(np.stack([six])).phase_margin_deg[0].reshape(2, 3))
+    )
+
+
+def test_a_config_without_a_floor_linearises_nothing(cycle_task):
+    assert margin_floor.MarginFloor.of_task(cycle_task, PERIOD) is None
+
+
+def _config(tmp_path, floor: str = ""):
+    path = tmp_path / f"floor_{len(floor)}.toml"
+    path.write_text(
+        "[run]\nsteps = 200\nbackend = 'mujoco'\n[swarm]\nparticles = 6\niterations = 5\n"
+        f"[control]\n{floor}"
+    )
+    return path
+
+
+def _tune(path, out):
+    assert cli.main(["tune", "--config", str(path), "--out", str(out)]) == 0
+    return json.loads((out / "result.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def tunes(tmp_path_factory):
+    """The same quick tune without a floor, with floors set to 0, and with 6 dB and 30 deg."""
+    tmp = tmp_path_factory.mktemp("floor")
+    plain = _tune(_config(tmp), tmp / "plain")
+    zero = _tune(_config(tmp, "min_gain_margin_db = 0\nmin_phase_margin_deg = 0.0\n"), tmp / "zero")
+    held = _tune(_config(tmp, "min_gain_margin_db = 6\nmin_phase_margin_deg = 30\n"), tmp / "held")
+    return plain, zero, held, tmp
+
+
+def test_a_floor_of_zero_tunes_as_before(tunes):
+    """Floors of 0 are off: the same gains, ITAE, margins and history, no margin_floor key."""
+    plain, zero, _, tmp = tunes
+    for key in ("gains", "itae", "zn_itae", "margins", "final_set"):
+        assert zero[key] == plain[key], key
+    assert "margin_floor" not in zero
+    a, b = (json.loads((tmp / n / "history.json").read_text()) for n in ("plain", "zero"))
+    assert a["best"] == b["best"] and a["combined"] == b["combined"]
+
+
+def test_a_tune_held_to_a_floor_keeps_more_phase_margin(tunes):
+    """With 6 dB and 30 deg the chosen set's worst phase margin (refined, margins.of_task) is
+    larger than the unheld tune's; result.json records the floor and whether it is met."""
+    plain, _, held, tmp = tunes
+    run_config = config.load(tmp / "held" / "config.json")
+    task = config.build_task(run_config)
+    found = margins.of_task(
+        task, gainset.from_table(held["gains"]), run_config.gait.period, run_config.zn
+    )
+    assert held["margins"] == found
+    _, pm_held = margins.worst(held["margins"])
+    _, pm_plain = margins.worst(plain["margins"])
+    assert pm_held > pm_plain
+    met = not margins.flags(found, 6.0, 30.0)
+    assert held["margin_floor"] == {
+        "min_gain_margin_db": 6.0,
+        "min_phase_margin_deg": 30.0,
+        "met": met,
+    }
+    # The ITAE reported is the set's own, not the penalised fitness.
+    itae = rollout_mujoco.evaluate(task, gainset.from_table(held["gains"]).values[None])[0]
+    np.testing.assert_allclose([held["itae"][k] for k in JOINT_KINDS], itae, rtol=1e-12)
