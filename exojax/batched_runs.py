@@ -22,6 +22,10 @@ a run's result never depends on who else is in the batch. Any method runs so: a 
 (`swarm.SwarmState`, or `cmaes.CMAState` for CMA-ES) are stacked leaf by leaf. All runs share
 one iteration count and one number of gain groups (K). Every iteration is checkpointed, all
 runs in one checkpoint.
+
+A margin floor (`exojax.margin_floor`, one per scenario, or none) weights each rollout's ITAE
+by the floor's factor of its gains before the swarms see it, and the sets are compared by their
+weighted totals, as `tuning.run` does; it is taken for runs over one scenario only.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from exojax import checkpoint, control_loop, risk, scenarios, swarm, tuning
+from exojax import checkpoint, control_loop, margin_floor, risk, scenarios, swarm, tuning
 from exojax.task import Task
 
 
@@ -85,12 +89,16 @@ class Outcome:
     first_iteration: int = 0  # where this invocation started: > 0 after a resume
 
 
-def check(runs: Sequence[Run], scenario_count: int) -> None:
+def check(runs: Sequence[Run], scenario_count: int, floors=None) -> None:
     """Runs that cannot share one batch; ValueError naming the first reason."""
     if not runs:
         raise ValueError("a batch needs at least one run")
+    if floors is not None and len(floors) != scenario_count:
+        raise ValueError(f"{len(floors)} margin floors for {scenario_count} scenarios")
     first = runs[0]
     for i, r in enumerate(runs):
+        if floors is not None and len(r.scenarios) > 1 and any(floors[s] for s in r.scenarios):
+            raise ValueError(f"run {i} has several scenarios: a margin floor takes runs of one")
         if r.swarm.restarts != 1:
             # A run's restarts would be further runs of the batch: give them as runs.
             raise ValueError(f"run {i} has {r.swarm.restarts} restarts: a batch takes one a run")
@@ -244,6 +252,7 @@ def run(
     mjx_impl: str = "jax",
     progress: Callable[[int, int, float], None] | None = None,
     stop_after: int | None = None,
+    floors: Sequence[margin_floor.MarginFloor | None] | None = None,
 ) -> list[Outcome] | None:
     """Tune every run together; their outcomes in run order, or None where `stop_after` ended it.
 
@@ -256,12 +265,15 @@ def run(
         mjx_impl: MJX's implementation, where the backend is MJX.
         progress: called after every iteration with (k, K, seconds).
         stop_after: end (as if killed) after this many iterations of this invocation: for tests.
+        floors: each scenario's margin floor (`margin_floor.MarginFloor.of_task`) or None; None
+            for all: no floor.
 
     Raises:
         ValueError: runs that cannot share one batch (see `check`).
         scenarios.ScenarioError: tasks that cannot share one batch.
     """
-    check(runs, len(tasks))
+    check(runs, len(tasks), floors)
+    floors = _Floors(floors)
     layout = _layout(runs)
     call = scenarios.stack([tasks[s] for _, s in layout])
     width = max(r.rollouts for r in runs)
@@ -271,11 +283,31 @@ def run(
         batch = _Batch(runs)
         start = 0 if checkpoints is None else batch.restore(checkpoints)
         score = scenarios.make_evaluator(call, backend, mjx_impl, width)
-        finished = _iterate(batch, runs, layout, score, checkpoints, start, stop_after, progress)
+        finished = _iterate(
+            batch, runs, layout, score, checkpoints, start, stop_after, progress, floors
+        )
         if not finished:
             return None
         final_score = scenarios.make_evaluator(call, backend, mjx_impl, 3)
-        return _finish(batch, runs, layout, final_score, start)
+        return _finish(batch, runs, layout, final_score, start, floors)
+
+
+class _Floors:
+    """The scenarios' margin floors: the weighted ITAE of a run's gain sets on its scenarios."""
+
+    def __init__(self, floors):
+        self.floors = None if floors is None or not any(floors) else list(floors)
+
+    def weighted(self, r: Run, gains, itae) -> np.ndarray:
+        """`itae` (scenarios, n, K) of the sets `gains` (n, K, 3) on `r`'s scenarios, each times
+        its floor's factor; unchanged (the same array) without floors."""
+        if self.floors is None:
+            return itae
+        factors = [
+            np.ones(itae.shape[1:]) if self.floors[s] is None else self.floors[s].factor(gains)
+            for s in r.scenarios
+        ]
+        return itae * np.stack(factors)
 
 
 def _split_scores(itae: np.ndarray, runs, layout, rows_per_run) -> list[np.ndarray]:
@@ -286,7 +318,7 @@ def _split_scores(itae: np.ndarray, runs, layout, rows_per_run) -> list[np.ndarr
     return [np.stack(s) for s in per_run]
 
 
-def _iterate(batch, runs, layout, score, checkpoints, start, stop_after, progress) -> bool:
+def _iterate(batch, runs, layout, score, checkpoints, start, stop_after, progress, floors) -> bool:
     """Iterations `start` .. K - 1; False where `stop_after` ended them first."""
     total = runs[0].swarm.iterations
     last = total if stop_after is None else min(total, start + stop_after)
@@ -299,6 +331,7 @@ def _iterate(batch, runs, layout, score, checkpoints, start, stop_after, progres
         # Iteration k's noise, as tuning.make_iteration reads it (a resume draws the same).
         itae = score(_pad([gains[i] for i, _ in layout]), control_loop.tuning_stream(k))
         scores = _split_scores(np.asarray(itae, np.float64), runs, layout, [len(g) for g in gains])
+        weighted = [floors.weighted(r, gains[i], scores[i]) for i, r in enumerate(runs)]
         for g, (_, mode, members) in enumerate(batch.groups):
             # Each scenario's fitness as tuning computes it, then over the scenarios.
             fitness = [
@@ -306,7 +339,7 @@ def _iterate(batch, runs, layout, score, checkpoints, start, stop_after, progres
                     np.stack(
                         [
                             swarm.to_fitness(jnp.asarray(s[:-1], jnp.float32), mode)
-                            for s in scores[i]
+                            for s in weighted[i]
                         ]
                     )
                 )
@@ -320,7 +353,8 @@ def _iterate(batch, runs, layout, score, checkpoints, start, stop_after, progres
         seconds, tick = now - tick, now
         bests = batch.global_fitness()
         for i, r in enumerate(runs):
-            _record(batch, i, r, k, before[i], scores[i][:, -1], bests[i], seconds, now - origin)
+            together = scores[i][:, -1], weighted[i][:, -1]
+            _record(batch, i, r, k, before[i], together, bests[i], seconds, now - origin, floors)
         if checkpoints is not None:
             checkpoints.save(k, batch.snapshot(), {"runs": batch.history})
         if progress is not None:
@@ -333,12 +367,19 @@ def _total(itae_per_scenario: np.ndarray, r: Run) -> float:
     return float(r.reduce(np.asarray(itae_per_scenario).sum(axis=-1)))
 
 
-def _record(batch, i, r: Run, k, positions_before, together, best, seconds, elapsed) -> None:
+def _record(batch, i, r: Run, k, positions_before, together, best, seconds, elapsed, floors):
     """Iteration k's history of run i, as `tuning._Loop.record` keeps it. `together` is the
-    bests' ITAE (scenarios, K), `best` the swarms' best fitness after the update; the best set
-    yet is the one of lowest aggregated total."""
+    bests' ITAE (scenarios, K) and the same weighted by the floors, `best` the swarms' best
+    fitness after the update; the best set yet is the one of lowest aggregated (weighted) total."""
+    together, weighted = together
     total = _total(together, r)
-    if total < batch.combined_total[i]:
+    if floors.floors is None:
+        better = total < batch.combined_total[i]
+    else:  # one scenario: the record's own ITAE weighted again, as tuning._Loop does
+        gains = np.asarray(batch.combined_gains[i], float)[None]
+        record = floors.weighted(r, gains, batch.combined_itae[i][None, None])
+        better = _total(weighted, r) < record.sum()
+    if better:
         batch.combined_gains[i] = np.asarray(swarm.best_set(positions_before, r.mode), np.float32)
         batch.combined_itae[i] = r.reduce(together)
         batch.combined_total[i] = total
@@ -356,7 +397,7 @@ def _record(batch, i, r: Run, k, positions_before, together, best, seconds, elap
     history["elapsed_s"].append(elapsed)
 
 
-def _finish(batch, runs, layout, score, start: int) -> list[Outcome]:
+def _finish(batch, runs, layout, score, start: int, floors) -> list[Outcome]:
     """Each run's better (in its total ITAE) of the swarms' final bests and the best set rolled
     out together, both and Z-N re-scored in one call, as `tuning._finish` chooses."""
     candidates = [
@@ -372,7 +413,8 @@ def _finish(batch, runs, layout, score, start: int) -> list[Outcome]:
     outcomes = []
     for i, r in enumerate(runs):
         per_scenario = scores[i]  # (scenarios, 3 candidates, K)
-        totals = [_total(per_scenario[:, c], r) for c in range(2)]
+        weighted = floors.weighted(r, np.stack(candidates[i]), per_scenario)
+        totals = [_total(weighted[:, c], r) for c in range(2)]
         chosen = int(np.argmin(totals))
         outcomes.append(
             Outcome(

@@ -182,13 +182,28 @@ def _noisy_runs(configs, zn_result):
     ]
 
 
+def _noisy_floors(configs, tasks):
+    """Each scenario's margin floor: experiments/hardware.toml holds its tunes to 6 dB, 30 deg."""
+    from exojax import margin_floor  # noqa: PLC0415
+
+    floors = [
+        margin_floor.MarginFloor.of_task(t, c.gait.period, c.zn)
+        for c, t in zip(configs, tasks, strict=True)
+    ]
+    assert all(f is not None for f in floors)
+    return floors
+
+
 def test_noisy_batch_equals_runs_alone(noisy, noisy_zn_result):
     """With seeded measurement noise on, iteration k of a batch reads tuning_stream(k)'s noise
     and the final re-scoring the evaluation stream's, as tuning.run does: each run ends exactly
     where it ends alone, for the swarms, SPSO and CMA-ES."""
     configs, alone = noisy
     tasks = [cfg.build_task(c) for c in configs]
-    _assert_equal(batched_runs.run(tasks, _noisy_runs(configs, noisy_zn_result)), alone)
+    floors = _noisy_floors(configs, tasks)
+    _assert_equal(
+        batched_runs.run(tasks, _noisy_runs(configs, noisy_zn_result), floors=floors), alone
+    )
 
 
 def test_noisy_batch_resumed_equals_runs_alone(tmp_path, noisy, noisy_zn_result):
@@ -200,7 +215,9 @@ def test_noisy_batch_resumed_equals_runs_alone(tmp_path, noisy, noisy_zn_result)
     for stop_after in (1, None):
         saved = checkpoint.Checkpoints(tmp_path / "checkpoints")
         try:
-            outcomes = batched_runs.run(tasks, runs, saved, stop_after=stop_after)
+            outcomes = batched_runs.run(
+                tasks, runs, saved, stop_after=stop_after, floors=_noisy_floors(configs, tasks)
+            )
         finally:
             saved.close()
         assert (outcomes is None) == (stop_after is not None)

@@ -177,3 +177,23 @@ def test_a_run_held_to_a_floor_resumes_to_the_same_gains(tmp_path, backend, size
     assert resumed["margin_floor"] == whole["margin_floor"]
     h1, h2 = (json.loads((tmp_path / n / "history.json").read_text()) for n in ("whole", "part"))
     assert h1["best"] == h2["best"] and h1["combined"] == h2["combined"]
+
+
+def test_batched_runs_hold_a_run_to_its_floor_as_the_tuner_does(tunes):
+    """The quick tune through exojax.batched_runs (as compare and the methods study run it):
+    with the scenario's floor it ends with the held tune's gains, without it with the plain
+    tune's, and the two differ (the floor changed the outcome)."""
+    from exojax import batched_runs, zn  # noqa: PLC0415
+
+    plain, _, held, tmp = tunes
+    assert plain["gains"] != held["gains"]
+    run_config = config.load(tmp / "held" / "config.json")
+    task = config.build_task(run_config)
+    centre = zn.zn_array(json.loads((tmp / "held" / "zn.json").read_text()))
+    run = batched_runs.Run((0,), run_config.swarm, run_config.run.seed, centre, run_config.run.mode)
+    floor = margin_floor.MarginFloor.of_task(task, run_config.gait.period, run_config.zn)
+    for floors, expect in (([floor], held), (None, plain)):
+        (outcome,) = batched_runs.run([task], [run], floors=floors)
+        np.testing.assert_array_equal(outcome.gains, gainset.from_table(expect["gains"]).values)
+        np.testing.assert_array_equal(outcome.itae, [expect["itae"][k] for k in JOINT_KINDS])
+        assert outcome.final_set == expect["final_set"]

@@ -282,7 +282,15 @@ def _tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_af
     engine call per iteration, each ending where `tuning.run` ends it alone; their run
     directories runs/<name>/ written as `tuning.run` writes them. Checkpointed every iteration
     in batch/; False where `stop_after` ended them."""
-    from exojax import batched_runs, gainset, progress, run_dir, tuning, zn  # noqa: PLC0415
+    from exojax import (  # noqa: PLC0415
+        batched_runs,
+        gainset,
+        margin_floor,
+        progress,
+        run_dir,
+        tuning,
+        zn,
+    )
 
     choices = _prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
@@ -306,6 +314,7 @@ def _tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_af
             first.run.mjx_impl,
             progress=lambda k, total, seconds: report(k, total, {}),
             stop_after=stop_after,
+            floors=[margin_floor.MarginFloor.of_task(task, first.gait.period, first.zn)],
         )
     if outcomes is None:
         return False

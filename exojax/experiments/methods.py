@@ -133,7 +133,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
     """One problem's runs (every method and seed, one batch) and their re-simulation; its
     study.json content, read back where it was finished earlier; None where `stop_after` ended
     the batch."""
-    from exojax import batched_runs, gainset, progress, zn  # noqa: PLC0415
+    from exojax import batched_runs, gainset, margin_floor, progress, zn  # noqa: PLC0415
     from exojax import config as cfg  # noqa: PLC0415
 
     folder = out / name
@@ -174,6 +174,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
             config.run.mjx_impl,
             progress=lambda k, total, seconds: report(k, total, {}),
             stop_after=stop_after,
+            floors=[margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)],
         )
     if outcomes is None:
         return None
