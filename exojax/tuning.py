@@ -295,7 +295,9 @@ class _Loop:
         return self.floor.weighted_total(gains, itae)
 
     def record(self, k: int, config: cfg.Config, bests_before, together, seconds, elapsed):
-        """Iteration k's history: the swarms' bests, the best set rolled out together, w c1 c2
+        """Iteration k's history: the swarms' bests (their fitness: the ITAE times the margin
+        floor's factor, where there is a floor), the best set rolled out together (its own ITAE,
+        chosen by the weighted total), w c1 c2
         (None for CMA-ES, which has no such coefficients). `bests_before` is the gain set the
         iteration rolled out together (`bests` of the state it started from)."""
         if self.weighted_total(bests_before, together) < self.weighted_total(
