@@ -20,7 +20,8 @@ at each pose is linearised and sampled at the control period once (`margins.line
 open loop is then three multiply-adds per point, L = (Kp + Ki I(z) + Kd D(z)) z^-d P(z), and
 the crossings are read from the grid by interpolation (log |L| linear in between points, the
 phase linear), where `margins.loop_margins` refines each on the curve itself: the two agree to
-about 0.01 dB and 0.01 deg on the paper's loops (`tests/test_margin_floor.py` holds them to 0.05).
+within 0.001 dB and 0.001 deg on stable loops of the paper's model and 0.02 on unstable ones
+(`tests/test_margin_floor.py` holds them to 0.05).
 Stability is read from the closed loop's eigenvalues, batched: its matrix is affine in the
 gains.
 
