@@ -113,10 +113,18 @@ def plan(config: cfg.Config) -> Plan:
     """Everything a cohort run needs, checked before any write.
 
     Raises:
-        CohortError: bad patients (see `cohort_patients`), too few for the schedule, or a
-            patient the rest of the config cannot take (a user's MJCF is used as written).
+        CohortError: bad patients (see `cohort_patients`), too few for the schedule, a margin
+            floor (which the cohort's runs do not take), or a patient the rest of the config
+            cannot take (a user's MJCF is used as written).
     """
     cohort = config.cohort
+    control = config.control
+    if control.min_gain_margin_db > 0 or control.min_phase_margin_deg > 0:
+        # batched_runs takes a floor for runs of one scenario; a cohort's robust set spans many.
+        raise CohortError(
+            "a cohort does not hold its tunes to a margin floor: set [control]"
+            " min_gain_margin_db and min_phase_margin_deg to 0 (the margins are still reported)"
+        )
     patients = _read(cohort.file) if cohort.file else cohort_patients.sample(cohort)
     held = _read(cohort.holdout_file) if cohort.holdout_file else None
     train, held_out = cohort_patients.split(patients, cohort, held)

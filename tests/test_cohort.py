@@ -155,6 +155,17 @@ def test_bad_patients_are_one_line_before_any_write(tmp_path, capsys, csv_text, 
     assert not out.exists()
 
 
+def test_a_margin_floor_is_refused_not_ignored(tmp_path, capsys):
+    (tmp_path / "p.csv").write_text("id,height,mass\na,1.7,70\nb,1.8,80\n")
+    path = tmp_path / "c.toml"
+    toml = "[control]\nmin_phase_margin_deg = 30\n[cohort]\nfile = 'p.csv'\nholdout = 0.5\n"
+    path.write_text(toml + "modes = ['per_patient']\n")
+    assert cli.main(["cohort", "--config", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "margin floor" in err and "\n" not in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_a_holdout_that_leaves_no_one_to_train_on_is_refused(tmp_path, capsys):
     """holdout as a fraction must leave a training patient: one line, exit 2."""
     (tmp_path / "p.csv").write_text("id,height,mass\na,1.7,70\n")
