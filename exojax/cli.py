@@ -117,15 +117,18 @@ def _print_margin_flags(data: dict) -> None:
 
 def tune(args) -> int:
     """`exojax tune`: tune into --out with progress bars, then print the result in one line."""
-    from exojax import api, progress  # noqa: PLC0415
+    from exojax import api, margin_floor, progress  # noqa: PLC0415
 
     config = _tune_config(args)
+    # With a margin floor the swarms' bests are their fitness, ITAE times the floor's factor.
+    floored = margin_floor.floor_of(config.control).on
+    label = "tune (best ITAE x margin factor)" if floored else "tune (best ITAE)"
     result = api.tune(
         config,
         args.out,
         resume=args.resume,
         force=args.force,
-        progress=progress.iterations("tune (best ITAE)"),
+        progress=progress.iterations(label),
         zn_progress=progress.callback("Z-N"),
     )
     data = result.data

@@ -45,6 +45,7 @@ from exojax import (
     engine_choice,
     gainset,
     lifecycle,
+    margin_floor,
     run_dir,
     tuning,
     zn,
@@ -118,8 +119,7 @@ def plan(config: cfg.Config) -> Plan:
             cannot take (a user's MJCF is used as written).
     """
     cohort = config.cohort
-    control = config.control
-    if control.min_gain_margin_db > 0 or control.min_phase_margin_deg > 0:
+    if margin_floor.floor_of(config.control).on:
         # batched_runs takes a floor for runs of one scenario; a cohort's robust set spans many.
         raise CohortError(
             "a cohort does not hold its tunes to a margin floor: set [control]"
