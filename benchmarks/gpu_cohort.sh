@@ -17,8 +17,8 @@ set -u
 stage=${1:?usage: bash benchmarks/gpu_cohort.sh rows|warp|tune|all|devices}
 . benchmarks/gpu_setup.sh
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee -a "$log"
-bench="python3 -m exojax.experiments.bench --batches --cpu-batches --no-tune --cohort --repeats 2"
-# PATIENTS="256" times the larger row alone (the default: both).
+bench="python3 -m exojax.experiments.bench --batches --cpu-batches --no-tune --cohort --repeats ${REPEATS:-2}"
+# PATIENTS="256" times the larger row alone (the default: both); REPEATS the timed calls a row.
 sizes="--cohort-patients ${PATIENTS:-100 256}"
 case $stage in
   rows)
