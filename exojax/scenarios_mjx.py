@@ -302,7 +302,8 @@ def make_evaluator(
         return fn, device
 
     def call(gains, stream):
-        """(jitted program, device arrays, gains placed) for one call, and how to read back."""
+        """(jitted program, device arrays, gains placed on the devices) for one call; the
+        gains in the program's layout (scenario innermost for warp), padded where split."""
         gains = np.asarray(gains, dtype=np.float32)
         if gains.ndim != 4 or gains.shape[0] != n or gains.shape[-1] != 3:
             raise ValueError(f"gains must be ({n}, P, K, 3), got {gains.shape}")

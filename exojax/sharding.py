@@ -4,8 +4,9 @@ A batch of (scenario, particle) simulations is an array whose two leading axes a
 With several devices, one of the two axes is split over a 1-D mesh named "batch"
 (`jax.sharding.NamedSharding`), and each device rolls its block out alone under
 `jax.shard_map` (`exojax.scenarios_mjx.split_program` says why not jit's own partitioning);
-`collectives` counts the cross-device operations a compiled program holds. The axis split is the one that needs fewer padded simulations to become a multiple
-of the device count (`plan`); the padding rows are copies of a real row, scored and dropped.
+`collectives` counts the cross-device operations a compiled program holds. The axis split is
+the one that needs fewer padded simulations to become a multiple of the device count (`plan`);
+the padding rows are copies of a real row, scored and dropped.
 
 The mesh's axis type is `AxisType.Auto`: with `Explicit` axes (`jax.make_mesh`'s default now)
 MJX's own `x.at[i].set(...)` raises a sharding type error.
@@ -87,11 +88,6 @@ def spec(ndim: int, axis: int | None) -> PartitionSpec:
 def split(mesh: jax.sharding.Mesh, ndim: int, axis: int) -> NamedSharding:
     """An array of `ndim` dimensions split over the mesh along `axis`."""
     return NamedSharding(mesh, spec(ndim, axis))
-
-
-def replicated(mesh: jax.sharding.Mesh) -> NamedSharding:
-    """An array whole on every device of the mesh."""
-    return NamedSharding(mesh, PartitionSpec())
 
 
 # XLA's cross-device operations, as compiled HLO names them (an async pair as "<op>-start").
