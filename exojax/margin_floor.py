@@ -10,9 +10,11 @@ kind's fitness is its ITAE times a factor
 
 s_gm likewise in dB, PM and GM the worst margins of the kind's loops over the poses (and both
 legs where the kind's set is shared), and s = 1 for each floor where any of those loops is
-unstable: f is 1 where the floors are met and grows with the shortfall. The penalty is exact
-(an L1 penalty whose weight exceeds the gain of ITAE per unit of margin): the optimum sits on
-the floor, not past it.
+unstable: f is 1 where the floors are met and grows with the shortfall. An L1 penalty like this
+one keeps the optimum on the floor only where its weight exceeds what ITAE gains per unit of
+margin given up; WEIGHT is a choice, not that bound, so a set a little below a floor can still
+win where its ITAE is far lower (in the reduced methods study, 1 or 2 of each method's 10 sets
+ended at 27.6 to 30 deg against a 30 deg floor). `result.json`'s `margin_floor.met` tells.
 
 The loops are those of `exojax.margins`, which do not depend on the gains: each joint's plant
 at each pose is linearised and sampled at the control period once (`margins.linearise_joints`,
