@@ -197,3 +197,32 @@ def test_batched_runs_hold_a_run_to_its_floor_as_the_tuner_does(tunes):
         np.testing.assert_array_equal(outcome.gains, gainset.from_table(expect["gains"]).values)
         np.testing.assert_array_equal(outcome.itae, [expect["itae"][k] for k in JOINT_KINDS])
         assert outcome.final_set == expect["final_set"]
+
+
+def test_the_mjx_iteration_hands_its_swarms_the_weighted_fitness(tmp_path):
+    """On MJX the factor reaches the fused update: after the first iteration every particle's
+    best fitness is its rollout's ITAE times its gains' factor (Z-N-seeded swarms start below a
+    30 deg floor, so the factor is above 1 somewhere and the test can tell the two apart)."""
+    import jax.numpy as jnp  # noqa: PLC0415
+
+    from exojax import swarm, tuning  # noqa: PLC0415
+
+    path = tmp_path / "c.toml"
+    path.write_text(
+        "[run]\nsteps = 20\nbackend = 'mjx'\n[swarm]\nparticles = 3\niterations = 2\n"
+        "[control]\nmin_gain_margin_db = 6\nmin_phase_margin_deg = 30\n"
+    )
+    run_config = config.load(path)
+    task = config.build_task(run_config)
+    floor = margin_floor.MarginFloor.of_task(task, PERIOD, run_config.zn)
+    loop = tuning._Loop(run_config, ZN, floor)
+    iteration, _ = tuning.make_iteration(task, run_config, "mjx", floor)
+    state, _, itae = iteration(loop.state, loop.key, 0)
+    mode = run_config.run.mode
+    rolled = swarm.to_gains(loop.state.position, mode, loop.state.global_position)
+    factor = floor.factor(np.asarray(rolled, float))
+    assert factor.max() > 1.5
+    itae = np.asarray(itae[:-1], float)
+    weighted = swarm.to_fitness(jnp.asarray(itae * factor, jnp.float32), mode)
+    np.testing.assert_allclose(state.best_fitness, weighted, rtol=1e-6)
+    assert not np.allclose(state.best_fitness, swarm.to_fitness(jnp.asarray(itae), mode))
