@@ -43,6 +43,7 @@ import mujoco
 import numpy as np
 
 from exojax import rollout_mjx, sharding
+from exojax.scenarios import noise_tables
 
 
 class Stacked(NamedTuple):
@@ -267,7 +268,6 @@ def make_evaluator(
     Raises:
         ValueError: warp without `batch`; gains not (S, P, K, 3) (at the call).
     """
-    tasks = scenarios.tasks
     sharding.initialize_distributed()
     if impl == "warp" and batch is None:
         raise ValueError("the warp implementation needs the batch size")
@@ -294,7 +294,7 @@ def make_evaluator(
                 compiled[key] = split_program(program, stacked, mesh, split_axis, inner)
         fn, device = compiled[key]
         if stream is not None:
-            noisy = with_noise(base, [t.noise(stream) for t in tasks])
+            noisy = with_noise(base, noise_tables(scenarios, stream))
             noise = pad_scenarios(noisy, scenario_count).device.noise
             if mesh is not None:  # placed as the leaf it replaces, so jit reuses its program
                 noise = jax.device_put(noise, device.noise.sharding)
