@@ -39,9 +39,14 @@ def zn_result():
 @pytest.fixture(scope="module")
 def alone(tmp_path_factory, zn_result):
     """Each run tuned by itself through tuning.run: result.json and history.json."""
+    return _tuned_alone(CONFIGS, tmp_path_factory, zn_result, "alone")
+
+
+def _tuned_alone(configs, tmp_path_factory, zn_result, prefix: str) -> list[tuple[dict, dict]]:
+    """(result.json, history.json) of each config tuned by itself through tuning.run."""
     out = []
-    for i, config in enumerate(CONFIGS):
-        path = tmp_path_factory.mktemp(f"alone{i}")
+    for i, config in enumerate(configs):
+        path = tmp_path_factory.mktemp(f"{prefix}{i}")
         tuning.run(config, path, zn_result=zn_result)
         out.append(
             (
@@ -161,17 +166,9 @@ def noisy(request, tmp_path_factory, noisy_zn_result):
     if "cmaes" in NOISY_PAIRS[request.param]:
         pytest.importorskip("evosax")
     configs = [_noisy_config(s, m) for s, m in zip((3, 7), NOISY_PAIRS[request.param], strict=True)]
-    out = []
-    for i, config in enumerate(configs):
-        path = tmp_path_factory.mktemp(f"noisy{request.param}{i}")
-        tuning.run(config, path, zn_result=noisy_zn_result)
-        out.append(
-            (
-                json.loads((path / "result.json").read_text()),
-                json.loads((path / "history.json").read_text()),
-            )
-        )
-    return configs, out
+    return configs, _tuned_alone(
+        configs, tmp_path_factory, noisy_zn_result, f"noisy{request.param}"
+    )
 
 
 def _noisy_runs(configs, zn_result):
