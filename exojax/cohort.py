@@ -97,7 +97,9 @@ class Plan:
 
 def _read(path: str) -> list[Patient]:
     try:
-        text = pathlib.Path(path).read_text()
+        # utf-8-sig, as gait files are read: a spreadsheet's "CSV UTF-8" export starts with a
+        # byte-order mark, which would otherwise become part of the first column's name.
+        text = pathlib.Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as err:
         raise CohortError(f"cannot read {path}: {err}") from None
     return cohort_patients.read_csv(text, path)
@@ -299,6 +301,9 @@ def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, 
     plan_ = plan(config)
     for p in plan_.scenarios:  # Z-N's settings checked on each model before any write
         zn.plans(cfg.build_model(plan_.configs[p.id]), config.zn)
+        # So is each task (a gait file within the model's joint ranges, a foot clear of the
+        # floor): `run` builds them again after Z-N, a few hundredths of a second a patient.
+        cfg.build_task(plan_.configs[p.id])
     width = tuning.rollouts_per_iteration(
         config.run.mode,
         config.swarm.particles,

@@ -7,6 +7,7 @@ a new patient's gains from a cohort's schedule.
     python -m exojax evaluate --gains gains.json --config runs/cohort/config.json \\
         --height 1.68 --mass 61 --out eval
 
+`--out` may replace an existing gains file but not one of a tune's or a cohort's own files.
 A prediction outside the schedule's fit range is written all the same, with one warning line
 on stderr naming the values and the range: the schedule predicts there at the range's edge (a
 schedule.json from before clamping extrapolates its power law, as it did), which the user is
@@ -90,6 +91,7 @@ def predict(args) -> int:
     from exojax.args import check_output_file  # noqa: PLC0415
 
     check_output_file(args.out)
+    _check_not_a_run_file(args.out)
     why = anthropometry.unsupported(anthropometry.Subject(args.height, args.mass))
     if why is not None:
         raise UsageError(f"exojax cohort predict: {why.replace('subject.', '--')}")
@@ -99,13 +101,15 @@ def predict(args) -> int:
         raise UsageError(f"exojax cohort predict: schedule not found: {args.schedule}") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         raise UsageError(f"exojax cohort predict: cannot read {args.schedule}: {err}") from None
-    schedule = cohort_schedule.from_json(raw)
-    warning = cohort_schedule.outside(schedule, args.height, args.mass, args.period)
+    try:
+        schedule = cohort_schedule.from_json(raw)
+        warning = cohort_schedule.outside(schedule, args.height, args.mass, args.period)
+        predicted = cohort_schedule.predict(schedule, args.height, args.mass, args.period)
+    except cohort_schedule.ScheduleError as err:
+        raise UsageError(f"exojax cohort predict: {args.schedule}: {err}") from None
     if warning is not None:
         print(f"exojax cohort predict: warning: {warning}", file=sys.stderr)
-    gains = gainset.from_array(
-        cohort_schedule.predict(schedule, args.height, args.mass, args.period)
-    )
+    gains = gainset.from_array(predicted)
     period = schedule["default_period"] if args.period is None else args.period
     content = {
         "gains": gains.to_dict(),
@@ -116,6 +120,29 @@ def predict(args) -> int:
     args.out.write_text(json.dumps(content, indent=2) + "\n")
     print(f"gains for {args.height} m, {args.mass} kg, {period} s -> {args.out}")
     return 0
+
+
+def _check_not_a_run_file(out: pathlib.Path) -> None:
+    """Refuse a gains file that would replace one of a tune's or a cohort's own files (its
+    result.json, say), or pose as one in a run not yet finished; any other existing file is
+    overwritten, as a second predict to the same path is.
+
+    Raises:
+        UsageError: `out`'s folder holds a tune or a cohort and its name is one of that run's
+            files.
+    """
+    from exojax import cohort, run_dir  # noqa: PLC0415
+
+    folder = out.parent
+    for kind, directory, files in (
+        ("tune", run_dir.directory, run_dir.RUN_FILES),
+        ("cohort", cohort.directory, cohort.FILES),
+    ):
+        if out.name in files and directory(folder).holds_run():
+            raise UsageError(
+                f"exojax cohort predict: --out {out} is a file of the {kind} in {folder}: "
+                "name another gains file"
+            )
 
 
 def parser_errors() -> tuple[type[Exception], ...]:

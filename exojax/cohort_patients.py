@@ -18,6 +18,7 @@ import csv
 import dataclasses
 import io
 import math
+import re
 
 import numpy as np
 
@@ -27,6 +28,11 @@ MODES = ("per_patient", "robust", "schedule")
 FEATURES = ("log_height", "log_mass", "log_period")
 REQUIRED_COLUMNS = ("id", "height", "mass")
 OPTIONAL_COLUMNS = ("period", "sides")
+COLUMNS = (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS)
+# A patient's id names its folder (patients/<id>/): one plain file-name component, so that no id
+# reaches outside the run (a slash, "..", an absolute path) or needs quoting in a shell (a space).
+ID_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
+ID_MAX_LENGTH = 64
 # The default subject's scenario: its tuned gains are the comparison every clinic has today.
 DEFAULT_ID = "default"
 
@@ -120,29 +126,60 @@ def _number(where: str, text: str) -> float:
     return value
 
 
+def id_problem(patient_id: str) -> str | None:
+    """Why `patient_id` cannot name a patient's folder, in a few words; None if it can.
+
+    An id is one file-name component of letters, digits, '-', '_' and '.', not starting with
+    '.' (so neither '.' nor '..'), at most `ID_MAX_LENGTH` characters.
+    """
+    if not patient_id:
+        return "empty id"
+    if len(patient_id) > ID_MAX_LENGTH:
+        return f"id longer than {ID_MAX_LENGTH} characters"
+    if not ID_PATTERN.fullmatch(patient_id):
+        return (
+            "an id names the patient's folder: letters, digits, '-', '_' and '.' only "
+            "(no space, no slash, not starting with '.')"
+        )
+    return None
+
+
 def read_csv(text: str, where: str = "patients") -> list[Patient]:
     """The patients of a CSV's text: columns id, height (m), mass (kg); optional period (s) and
     sides ("shared" or "separate"); each checked against exojax's supported subjects.
 
     Raises:
-        CohortError: a missing column, an empty id, a duplicate id, a value that is not a
-            positive number, a subject outside the supported range, unknown sides, no rows.
+        CohortError: a missing, unknown or repeated column, a row with more values than the
+            header, an id that cannot name a folder (`id_problem`), a duplicate id (letter case
+            aside: a case-insensitive file system would give both one folder), a value that is
+            not a positive number, a subject outside the supported range, unknown sides, no rows.
     """
     reader = csv.DictReader(io.StringIO(text))
     columns = [c.strip() for c in reader.fieldnames or []]
     missing = [c for c in REQUIRED_COLUMNS if c not in columns]
     if missing:
         raise CohortError(f"{where}: missing column {missing[0]} (columns: id, height, mass)")
+    unknown = [c for c in columns if c not in COLUMNS]
+    if unknown:
+        raise CohortError(f"{where}: unknown column {unknown[0]!r} (known: {', '.join(COLUMNS)})")
+    repeated = [c for i, c in enumerate(columns) if c in columns[:i]]
+    if repeated:
+        raise CohortError(f"{where}: column {repeated[0]} appears twice")
     patients, seen = [], set()
-    for line, raw in enumerate(reader, start=2):
-        row = {k.strip(): (v or "").strip() for k, v in raw.items() if k is not None}
-        at = f"{where} line {line}"
-        if not row["id"]:
-            raise CohortError(f"{at}: empty id")
-        if row["id"] in seen or row["id"] == DEFAULT_ID:
-            taken = "duplicate" if row["id"] in seen else "reserved (the default subject's)"
+    for raw in reader:
+        # The line the row ends on (a blank line before it or a quoted line break counts).
+        at = f"{where} line {reader.line_num}"
+        if None in raw:
+            raise CohortError(f"{at}: more values than the header's {len(columns)} columns")
+        row = {k.strip(): (v or "").strip() for k, v in raw.items()}
+        why = id_problem(row["id"])
+        if why is not None:
+            raise CohortError(f"{at}: {why}" + (f": {row['id']!r}" if row["id"] else ""))
+        key = row["id"].casefold()
+        if key in seen or key == DEFAULT_ID:
+            taken = "duplicate" if key in seen else "reserved (the default subject's)"
             raise CohortError(f"{at}: {taken} id {row['id']!r}")
-        seen.add(row["id"])
+        seen.add(key)
         period = row.get("period") or None
         sides = row.get("sides") or None
         if sides is not None and sides not in gainset.SIDES:
@@ -205,7 +242,9 @@ def split(
         CohortError: no one left to train on, or an id in both files.
     """
     if held_out is not None:
-        both = sorted({p.id for p in patients} & {p.id for p in held_out})
+        # Letter case aside, as `read_csv` compares ids: each names a folder.
+        first = {p.id.casefold() for p in patients}
+        both = sorted(p.id for p in held_out if p.id.casefold() in first)
         if both:
             raise CohortError(f"patient {both[0]} is both in cohort.file and cohort.holdout_file")
         train, test = list(patients), list(held_out)

@@ -31,6 +31,7 @@ Pure: `from_json` checks a parsed schedule.json; nothing here reads or writes a 
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -211,6 +212,9 @@ def predict(schedule: dict, height: float, mass: float, period: float | None = N
     nearer edge: a power law fitted to a handful of patients is not evidence of how gains go
     beyond them, and its extrapolation grows without bound (a coefficient of -19 on log height
     is a factor of 2 for 4 % of height).
+
+    Raises:
+        ScheduleError: gains that overflow (coefficients too large for exp).
     """
     period = schedule["default_period"] if period is None else period
     values = {"height": height, "mass": mass, "period": period}
@@ -220,7 +224,14 @@ def predict(schedule: dict, height: float, mass: float, period: float | None = N
         }
     x = design(schedule["features"], values["height"], values["mass"], values["period"])
     beta = np.asarray(schedule["coefficients"], float)
-    return np.exp(np.einsum("f,fkg->kg", x, beta))
+    with np.errstate(over="ignore", invalid="ignore"):  # refused below, not warned about
+        gains = np.exp(np.einsum("f,fkg->kg", x, beta))
+    if not np.all(np.isfinite(gains)):
+        raise ScheduleError(
+            "the schedule gives non-finite gains for this patient (its coefficients are too "
+            "large for exp)"
+        )
+    return gains
 
 
 def outside(schedule: dict, height: float, mass: float, period: float | None = None) -> str | None:
@@ -249,32 +260,100 @@ def _names_features(selected, groups: int, features) -> bool:
     rows = isinstance(selected, list) and len(selected) == groups
     if not rows or any(not isinstance(r, list) or len(r) != 3 for r in selected):
         return False
-    return all(isinstance(c, list) and set(c) <= set(features) for r in selected for c in r)
+    return all(
+        isinstance(c, list) and all(isinstance(f, str) and f in features for f in c)
+        for r in selected
+        for c in r
+    )
+
+
+def _is_number(value) -> bool:
+    """A JSON number: an int or a float, not a bool (which Python counts as an int)."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _numbers(value) -> bool:
+    """Whether `value` is nested lists whose leaves are all numbers (`_is_number`)."""
+    if isinstance(value, list):
+        return all(_numbers(v) for v in value)
+    return _is_number(value)
+
+
+def _check_features(features) -> None:
+    if not isinstance(features, list) or not all(isinstance(f, str) for f in features):
+        raise ScheduleError("schedule features must be a list of names")
+    unknown = [f for f in features if f not in FEATURE_OF]
+    if unknown:
+        raise ScheduleError(
+            f"unknown schedule feature {unknown[0]!r} (known: {', '.join(FEATURE_OF)})"
+        )
+    if len(set(features)) != len(features):
+        raise ScheduleError("schedule features must not repeat a name")
+
+
+def _coefficients(raw, features) -> np.ndarray:
+    """The coefficients as an array (1 + F, K, 3), checked."""
+    shape = f"(1 + {len(features)} features) x (3 or 6 groups) x 3"
+    value = raw["coefficients"]
+    if not isinstance(value, list) or not _numbers(value):
+        raise ScheduleError(f"schedule coefficients must be a {shape} array of numbers")
+    try:
+        beta = np.asarray(value, float)
+    except ValueError:  # nested lists of unequal lengths
+        raise ScheduleError(f"schedule coefficients must be a {shape} array, not ragged") from None
+    if beta.ndim != 3 or beta.shape[0] != 1 + len(features) or beta.shape[2] != 3:
+        raise ScheduleError(f"schedule coefficients of shape {beta.shape} do not fit its features")
+    if beta.shape[1] not in (3, 6) or not np.all(np.isfinite(beta)):
+        raise ScheduleError("schedule coefficients must be finite, for 3 or 6 gain groups")
+    return beta
+
+
+def _check_fit_range(fit_range) -> None:
+    names = tuple(FEATURE_OF.values())
+    if not isinstance(fit_range, dict):
+        raise ScheduleError(f"schedule fit_range must map {', '.join(names)} to [low, high]")
+    for name in names:
+        if name not in fit_range:
+            raise ScheduleError(f"schedule fit_range lacks {name}")
+    unknown = [k for k in fit_range if k not in names]
+    if unknown:
+        raise ScheduleError(f"schedule fit_range has unknown key {unknown[0]!r}")
+    for name in names:
+        bounds = fit_range[name]
+        pair = isinstance(bounds, list) and len(bounds) == 2 and all(map(_is_number, bounds))
+        # Positive: a clamped value's log enters the design matrix.
+        if not pair or not all(math.isfinite(b) for b in bounds) or not 0 < bounds[0] <= bounds[1]:
+            raise ScheduleError(
+                f"schedule fit_range {name} must be [low, high] with 0 < low <= high, "
+                f"got {json.dumps(bounds)}"
+            )
 
 
 def from_json(raw) -> dict:
-    """A schedule read back from schedule.json's parsed content, checked.
+    """A schedule read back from schedule.json's parsed content, checked: everything `predict`
+    and `outside` use, so that a schedule that reads also predicts.
 
     Raises:
-        ScheduleError: a missing key or coefficients of the wrong shape.
+        ScheduleError: a missing key; features that are not distinct known names; coefficients
+            that are not a finite (1 + features, 3 or 6 groups, 3) array of numbers; a fit_range
+            without each of height, mass and period as [low, high], 0 < low <= high; a
+            default_period that is not a positive number; `selected` naming other features;
+            `beyond_fit_range` other than "clamp".
     """
     keys = ("features", "coefficients", "fit_range", "default_period")
     if not isinstance(raw, dict) or any(k not in raw for k in keys):
         raise ScheduleError(f"not a schedule: needs the keys {', '.join(keys)}")
-    unknown = [f for f in raw["features"] if f not in FEATURE_OF]
-    if unknown:
-        raise ScheduleError(f"unknown schedule feature {unknown[0]!r}")
-    beta = np.asarray(raw["coefficients"], float)
-    if beta.ndim != 3 or beta.shape[0] != 1 + len(raw["features"]) or beta.shape[2] != 3:
-        raise ScheduleError(f"schedule coefficients of shape {beta.shape} do not fit its features")
-    if beta.shape[1] not in (3, 6) or not np.all(np.isfinite(beta)):
-        raise ScheduleError("schedule coefficients must be finite, for 3 or 6 gain groups")
+    _check_features(raw["features"])
+    beta = _coefficients(raw, raw["features"])
+    _check_fit_range(raw["fit_range"])
     selected = raw.get("selected")
     if selected is not None and not _names_features(selected, beta.shape[1], raw["features"]):
         raise ScheduleError("schedule selected must name, per gain, some of its features")
     if raw.get("beyond_fit_range", "clamp") != "clamp":
         raise ScheduleError("schedule beyond_fit_range must be 'clamp'")
     period = raw["default_period"]
-    if not isinstance(period, int | float) or not math.isfinite(period) or period <= 0:
-        raise ScheduleError("schedule default_period must be a positive number")
+    if not _is_number(period) or not math.isfinite(period) or period <= 0:
+        raise ScheduleError(
+            f"schedule default_period must be a positive number, got {json.dumps(period)}"
+        )
     return raw
