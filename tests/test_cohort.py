@@ -2,6 +2,7 @@
 leaking into training, resume, the schedule's prediction and bad input."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -101,6 +102,28 @@ def test_a_cohort_directory_is_not_overwritten(first, capsys):
     assert cli.main(["cohort", "--config", str(out / "config.json"), "--out", str(out)]) == 2
     assert "already holds a cohort" in capsys.readouterr().err
     assert (out / "cohort.json").read_text() == before
+
+
+def _files(folder) -> dict:
+    return {str(f.relative_to(folder)): f.read_bytes() for f in folder.rglob("*") if f.is_file()}
+
+
+def test_a_gait_outside_the_joint_ranges_leaves_a_forced_cohort_untouched(first, tmp_path, capsys):
+    """Every patient's task is built before --force clears the directory: a gait file whose
+    knee leaves the model's range is one line, exit 2, and the finished cohort keeps every
+    file, byte for byte."""
+    out = tmp_path / "out"
+    shutil.copytree(first[0], out)
+    before = _files(out)
+    (tmp_path / "gait.csv").write_text(
+        "phase,hip,knee,ankle\n0,10,5,0\n0.25,0,150,5\n0.5,-10,5,0\n0.75,0,20,-5\n"
+    )
+    path = _experiment(tmp_path)
+    path.write_text(path.read_text() + "[gait]\nfile = 'gait.csv'\n")
+    assert cli.main(["cohort", "--config", str(path), "--out", str(out), "--force"]) == 2
+    assert _files(out) == before
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "line 3, column knee: 150 deg is outside" in err
 
 
 def test_held_out_patients_never_reach_training(first, tmp_path):
