@@ -8,7 +8,8 @@ controller's rate, delay, encoder and noise: `exojax.control_loop`), `[swarm]`,
 mapping, `[model.joints]` and `[model.actuators]`), `[cohort]` (`python -m exojax cohort`'s
 patients, split and modes; see `exojax.cohort_patients`); its keys are the fields of the matching
 dataclass. Anything unknown or mistyped is a `ConfigError` with one line naming the key, never a
-silent default. Files a config names are relative to its folder (`load` resolves them).
+silent default; so is a number that is not finite, or a horizon past `MAX_HORIZON_STEPS`. Files
+a config names are relative to its folder (`load` resolves them).
 """
 
 from __future__ import annotations
@@ -42,6 +43,16 @@ BACKENDS = ("auto", "mjx", "mujoco")
 # MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
 # (MuJoCo Warp's own CUDA kernels; needs the optional warp-lang package, and runs on the CPU too).
 MJX_IMPLS = ("jax", "warp")
+
+
+# The longest horizon a run takes, in physics steps: 2 000 s of simulated gait at the built-in
+# model's 2 ms step, far past any experiment's. The reference table, the traces and the rollouts'
+# buffers hold every step, so a longer horizon is a typo (cycles = 1e12) that would exhaust
+# memory before the first rollout.
+MAX_HORIZON_STEPS = 1_000_000
+# The built-in model's physics step (`models/exo_human.xml`), which a horizon in seconds is
+# counted in before the model is built; a user's model.file is counted in its own (build_task).
+BUILTIN_TIMESTEP = 0.002
 
 
 class ConfigError(ValueError):
@@ -99,7 +110,10 @@ def default_config() -> Config:
 
 def _check_value(where: str, value, kind):
     if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # a JSON config's integer past float's range
+            raise ConfigError(f"{where} must be a finite number, got {value}") from None
     if typing.get_origin(kind) is tuple:
         items = typing.get_args(kind)
         if not isinstance(value, list | tuple):
@@ -191,6 +205,57 @@ def _model_checks(config: Config) -> list[tuple[bool, str]]:
     ]
 
 
+def _finite_checks(config: Config) -> list[tuple[bool, str]]:
+    """Every number of every section finite: no key means "unbounded" by inf, NaN passes every
+    `> 0` check, and either would end in a traceback far from the key that set it."""
+    checks = []
+    for section in dataclasses.fields(config):
+        part = getattr(config, section.name)
+        for field in dataclasses.fields(part):
+            value = getattr(part, field.name)
+            items = enumerate(value) if isinstance(value, tuple) else [(None, value)]
+            for i, item in items:
+                if isinstance(item, float) and not math.isfinite(item):
+                    where = f"{section.name}.{field.name}" + ("" if i is None else f"[{i}]")
+                    checks.append((False, f"{where} must be a finite number, got {item!r}"))
+    return checks
+
+
+def horizon_message(what: str, steps: float, dt: float | None = None) -> str | None:
+    """The one line refusing a horizon of `steps` physics steps; None within the limit.
+
+    Args:
+        what: what sets the horizon, as the user wrote it (`run.steps`, `gait.cycles x
+            gait.period`, ...).
+        steps: the horizon in physics steps (a float: NaN is refused too).
+        dt: the physics step, s, where the horizon was given in seconds.
+    """
+    if steps <= MAX_HORIZON_STEPS:
+        return None
+    of_dt = "" if dt is None else f" of {dt * 1e3:g} ms"
+    return (
+        f"{what} makes a horizon of {steps:.4g} physics steps{of_dt}; the limit is "
+        f"{MAX_HORIZON_STEPS} ({MAX_HORIZON_STEPS * BUILTIN_TIMESTEP:g} s at 2 ms)"
+    )
+
+
+def _horizon_checks(config: Config) -> list[tuple[bool, str]]:
+    """Every horizon a config sets, in physics steps, against `MAX_HORIZON_STEPS`.
+
+    In seconds they are counted in `loop.timestep`, else the built-in model's step; a user's
+    model.file has its own, which `build_task` counts in once the model is read.
+    """
+    dt = config.loop.timestep or (None if config.model.file else BUILTIN_TIMESTEP)
+    horizons = [("run.steps", config.run.steps, None)]
+    if dt is not None:
+        if not config.run.steps:
+            horizons.append(("gait.cycles x gait.period", config.gait.duration / dt, dt))
+        horizons.append(("cohort.duration_s", config.cohort.duration_s / dt, dt))
+        horizons.append(("zn.duration", config.zn.duration / dt, dt))
+    messages = (horizon_message(*h) for h in horizons)
+    return [(m is None, m) for m in messages]
+
+
 def validate(config: Config) -> Config:
     """Reject values that would make the run meaningless; returns config unchanged."""
     unsupported_subject = anthropometry.unsupported(config.subject)
@@ -198,6 +263,7 @@ def validate(config: Config) -> Config:
         k: getattr(config.zn, k) for k in ("pose", "kp_start", "kp_step", "hold_kp", "hold_kd")
     }
     checks = [
+        *_finite_checks(config),
         (config.swarm.particles >= 1, "swarm.particles must be at least 1"),
         (config.swarm.iterations >= 1, "swarm.iterations must be at least 1"),
         (
@@ -290,6 +356,7 @@ def validate(config: Config) -> Config:
         *_exo_checks(config.exo),
         *_model_checks(config),
         *cohort_patients.checks(config.cohort),
+        *_horizon_checks(config),
     ]
     for ok, message in checks:
         if not ok:
@@ -401,23 +468,28 @@ def to_dict(config: Config) -> dict:
 
 
 def override(config: Config, **changes) -> Config:
-    """Command-line overrides: `override(c, particles=8)`; None leaves a field as it is."""
-    swarm_keys = {"particles", "iterations", "method", "restarts"}
-    run_keys = {"seed", "backend", "mode", "steps", "mjx_impl", "sides"}
-    subject_keys = {"height", "mass"}
-    sw = {k: v for k, v in changes.items() if k in swarm_keys and v is not None}
-    rn = {k: v for k, v in changes.items() if k in run_keys and v is not None}
-    sb = {k: v for k, v in changes.items() if k in subject_keys and v is not None}
-    unknown = set(changes) - swarm_keys - run_keys - subject_keys
+    """Command-line overrides: `override(c, particles=8)`; None leaves a field as it is.
+
+    The keys: swarm's particles, iterations, method, restarts; run's seed, backend, mode, steps,
+    mjx_impl, sides; the subject's height and mass; the gait's period.
+    """
+    sections = {
+        "swarm": {"particles", "iterations", "method", "restarts"},
+        "run": {"seed", "backend", "mode", "steps", "mjx_impl", "sides"},
+        "subject": {"height", "mass"},
+        "gait": {"period"},
+    }
+    unknown = set(changes).difference(*sections.values())
     if unknown:
         raise ConfigError(f"unknown override {sorted(unknown)[0]}")
-    config = dataclasses.replace(
-        config,
-        swarm=dataclasses.replace(config.swarm, **sw),
-        run=dataclasses.replace(config.run, **rn),
-        subject=dataclasses.replace(config.subject, **sb),
-    )
-    return validate(config)
+    parts = {
+        name: dataclasses.replace(
+            getattr(config, name),
+            **{k: v for k, v in changes.items() if k in keys and v is not None},
+        )
+        for name, keys in sections.items()
+    }
+    return validate(dataclasses.replace(config, **parts))
 
 
 def subject_is_default(config: Config) -> bool:
@@ -435,12 +507,22 @@ def build_model(config: Config):
 
 
 def build_task(config: Config) -> task.Task:
-    """The tracking task a configuration describes (its model, its gait, horizon)."""
+    """The tracking task a configuration describes (its model, its gait, horizon).
+
+    Raises:
+        ConfigError: the horizon is longer than `MAX_HORIZON_STEPS` in the model's own step (a
+            model.file's, which `validate` could not know).
+        model.ModelError, gait_file.GaitError: see `task.make_task`.
+    """
     steps = config.run.steps or None
     try:
-        return task.make_task(
-            build_model(config), config.gait, config.control, steps, loop=config.loop
-        )
+        mj_model = build_model(config)
+        dt = config.loop.timestep or mj_model.opt.timestep
+        if steps is None:
+            message = horizon_message("gait.cycles x gait.period", config.gait.duration / dt, dt)
+            if message is not None:
+                raise ConfigError(message)
+        return task.make_task(mj_model, config.gait, config.control, steps, loop=config.loop)
     except model.ModelError as err:
         if not config.model.file or str(err).startswith(config.model.file):
             raise
