@@ -168,6 +168,20 @@ def from_json(raw) -> GainSet:
     return from_table(raw["gains"])
 
 
+def _check_joint_names(names) -> None:
+    """gains.yaml's `exojax.joint_names` (absent, or role -> the robot's joint name), checked
+    before the gains are looked up by its names (a list would be no dictionary key)."""
+    if names is None:
+        return
+    if not isinstance(names, dict):
+        raise GainsError(f"exojax.joint_names must map each joint to its name, got {names!r}")
+    for role, name in names.items():
+        if not isinstance(role, str) or not isinstance(name, str):
+            raise GainsError(
+                f"exojax.joint_names must map names to names (strings), got {role!r}: {name!r}"
+            )
+
+
 def from_yaml(raw) -> GainSet:
     """A gain set from gains.yaml's content: the `pid_controller` block, else the older
     `joint_trajectory_controller` one; six joints, collapsed to a shared set where the file's
@@ -184,7 +198,8 @@ def from_yaml(raw) -> GainSet:
     gains = params.get("gains") if isinstance(params, dict) else None
     info = raw.get("exojax")
     names = info.get("joint_names") if isinstance(info, dict) else None
-    if controller == "pid_controller" and isinstance(names, dict) and isinstance(gains, dict):
+    _check_joint_names(names)
+    if controller == "pid_controller" and names and isinstance(gains, dict):
         # pid_controller's gains are keyed by the robot's joint names: back to exojax's roles.
         gains = {role: gains.get(name) for role, name in names.items()}
     where = f"{controller}.ros__parameters.gains"
@@ -206,33 +221,91 @@ def to_ros2(gain_set: GainSet) -> dict:
     }
 
 
-def load(path: str | pathlib.Path) -> GainSet:
-    """The gain set of a file: JSON (result.json, `{"gains": ...}`) or gains.yaml (.yaml, .yml)."""
-    path = pathlib.Path(path)
-    yaml_file = path.suffix in (".yaml", ".yml")
+def made_for(raw) -> dict:
+    """Whom a gains file of `exojax cohort predict` was predicted for: the patient's "subject"
+    {"height", "mass"} and gait "period", which it writes beside the gains and the "schedule".
+
+    Only such a file (one naming its "schedule") is read so: metrics.json also holds a
+    "subject", the one an evaluation simulated, and evaluating it again keeps its --config's.
+
+    Args:
+        raw: the file's content.
+
+    Returns:
+        {"height", "mass", "period"}, those the file holds (m, kg, s); {} for any other file
+        (result.json, metrics.json, a gains.yaml's content).
+
+    Raises:
+        GainsError: one of them that is not a positive finite number.
+    """
+    if not isinstance(raw, dict) or "schedule" not in raw:
+        return {}
+    subject = raw.get("subject", {})
+    if not isinstance(subject, dict):
+        raise GainsError(f'"subject" must be {{"height": m, "mass": kg}}, got {subject!r}')
+    found = {k: _positive(f"subject.{k}", subject[k]) for k in ("height", "mass") if k in subject}
+    if "period" in raw:
+        found["period"] = _positive("period", raw["period"])
+    return found
+
+
+def _positive(where: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise GainsError(f"{where} must be a number, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise GainsError(f"{where} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _content(path: pathlib.Path):
+    """A gains file's parsed content (JSON, or YAML for .yaml and .yml)."""
     try:
         text = path.read_text()
     except FileNotFoundError:
         raise GainsError(f"gains file not found: {path}") from None
     except (OSError, UnicodeDecodeError) as err:
         raise GainsError(f"cannot read gains file {path}: {err}") from None
-    if yaml_file:
+    if _is_yaml(path):
         import yaml  # noqa: PLC0415  (only a YAML gains file pays for it)
 
         try:
-            raw = yaml.safe_load(text)
+            return yaml.safe_load(text)
         except yaml.YAMLError as err:
             raise GainsError(f"malformed YAML in {path}: {' '.join(str(err).split())}") from None
-        parse = from_yaml
-    else:
-        try:
-            raw = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise GainsError(f"malformed JSON in {path}: {err}") from None
-        parse = from_json
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise GainsError(f"malformed JSON in {path}: {err}") from None
+
+
+def _is_yaml(path: pathlib.Path) -> bool:
+    return path.suffix in (".yaml", ".yml")
+
+
+def load(path: str | pathlib.Path) -> GainSet:
+    """The gain set of a file: JSON (result.json, `{"gains": ...}`) or gains.yaml (.yaml, .yml)."""
+    path = pathlib.Path(path)
+    raw = _content(path)
+    parse = from_yaml if _is_yaml(path) else from_json
     try:
         return parse(raw)
     except GainsError as err:  # the content's error, told with the file it is in
+        raise GainsError(f"{path}: {err}") from None
+
+
+def load_made_for(path: str | pathlib.Path) -> dict:
+    """`made_for` of a gains file: {} for a gains.yaml (ros2's file holds no such keys).
+
+    Raises:
+        GainsError: the file cannot be read, or one of its values is bad (told with the file).
+    """
+    path = pathlib.Path(path)
+    if _is_yaml(path):
+        return {}
+    raw = _content(path)
+    try:
+        return made_for(raw)
+    except GainsError as err:
         raise GainsError(f"{path}: {err}") from None
 
 

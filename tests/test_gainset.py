@@ -227,3 +227,56 @@ def test_coerce_takes_what_a_notebook_holds(tmp_path):
     path.write_text(json.dumps(content))
     for given in (path, str(path), content, expected.to_dict(), SEPARATE, expected):
         assert gainset.coerce(given) == expected
+
+
+@pytest.mark.parametrize(
+    "names, shown",
+    [
+        ({"hip_l": ["a", "b"]}, "'hip_l': ['a', 'b']"),
+        ({"hip_l": 3}, "'hip_l': 3"),
+        ({1: "LHip"}, "1: 'LHip'"),
+        (["hip_l", "LHip"], "['hip_l', 'LHip']"),
+    ],
+)
+def test_joint_names_that_are_not_strings_are_one_line(tmp_path, names, shown):
+    """gains.yaml's exojax.joint_names maps names to names: anything else is one GainsError
+    line naming the file and the entry, not a TypeError from a list used as a key."""
+    raw = yaml.safe_load(run_dir.gains_yaml(_result(SHARED)))  # a written file, then spoiled
+    raw["exojax"]["joint_names"] = names
+    path = tmp_path / "gains.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    with pytest.raises(gainset.GainsError) as err:
+        gainset.load(path)
+    message = str(err.value)
+    assert "\n" not in message and str(path) in message, message
+    assert "exojax.joint_names" in message and shown in message, message
+
+
+def test_a_predicted_gains_file_says_whom_it_was_predicted_for(tmp_path):
+    """`cohort predict`'s file (it names its schedule) gives its subject and period; result.json
+    and metrics.json (which also holds a "subject") give nothing; a bad value is one line."""
+    gains = gainset.from_array(SHARED).to_dict()
+    predicted = {
+        "gains": gains,
+        "subject": {"height": 1.68, "mass": 61},
+        "period": 2.2,
+        "schedule": "runs/cohort/schedule.json",
+    }
+    path = tmp_path / "pred.json"
+    path.write_text(json.dumps(predicted))
+    assert gainset.load_made_for(path) == {"height": 1.68, "mass": 61.0, "period": 2.2}
+    assert gainset.load(path) == gainset.from_array(SHARED)
+    metrics = {"gains": gains, "subject": {"height": 1.9, "mass": 100.0}}
+    assert gainset.made_for(metrics) == {}
+    assert gainset.made_for(_result(SHARED)) == {}
+    yaml_path = tmp_path / "gains.yaml"
+    yaml_path.write_text(run_dir.gains_yaml(_result(SHARED)))
+    assert gainset.load_made_for(yaml_path) == {}
+    for key, bad in (("period", True), ("period", float("inf")), ("period", -2.0)):
+        path.write_text(json.dumps(dict(predicted, **{key: bad})))
+        with pytest.raises(gainset.GainsError, match=f"{path}: period must be") as err:
+            gainset.load_made_for(path)
+        assert "\n" not in str(err.value)
+    path.write_text(json.dumps(dict(predicted, subject={"height": "tall", "mass": 61})))
+    with pytest.raises(gainset.GainsError, match="subject.height must be a number"):
+        gainset.load_made_for(path)
