@@ -15,8 +15,33 @@ class UsageError(Exception):
 
 
 class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line, and whose `--out` of any command is never empty."""
+
     def error(self, message):  # one line, not argparse's usage block
         raise UsageError(f"{self.prog}: {message}")
+
+    def add_argument(self, *names, **kwargs):
+        if "--out" in names:
+            # Every command's --out, once: `pathlib.Path("")` is the working directory, so an
+            # unset shell variable (`--out $DIR`) would write a whole run there.
+            kwargs["type"] = not_empty("--out", kwargs.get("type"))
+        return super().add_argument(*names, **kwargs)
+
+
+def not_empty(name: str, convert=None):
+    """An argparse type: text that is not empty or blank, then `convert`ed (None keeps the text).
+
+    Args:
+        name: the flag, as the one-line error names it.
+        convert: the flag's own type (`pathlib.Path`, say).
+    """
+
+    def parse(text):
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"{name} is empty: name a path")
+        return text if convert is None else convert(text)
+
+    return parse
 
 
 def int_at_least(name: str, minimum: int):
@@ -62,6 +87,24 @@ def check_output_file(path, flag: str = "--out") -> None:
         raise UsageError(f"{flag} {path} is a directory; name a file")
     if not path.parent.is_dir():
         raise UsageError(f"{flag} {path}: its folder {path.parent} does not exist")
+
+
+def make_output_folder(path, flag: str = "--out") -> None:
+    """Before the work, not after it: the folder to write into, made now (with its parents), so
+    that a path that names a file or cannot be made (under /proc, say) is told first.
+
+    Raises:
+        UsageError: `path` is a file, or the folder cannot be made.
+    """
+    import pathlib  # noqa: PLC0415
+
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {path} is a file; name a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"{flag} {path}: cannot make the folder: {err.strerror}") from None
 
 
 def config_source(config, out, resume: bool, command: str):

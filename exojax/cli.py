@@ -16,6 +16,7 @@ from exojax.args import (
     UsageError,
     config_source,
     int_at_least,
+    make_output_folder,
     positive_float,
     positive_int,
 )
@@ -60,6 +61,12 @@ def parser() -> argparse.ArgumentParser:
     )
     e.add_argument("--backend", choices=("mujoco", "mjx"), default="mujoco")
     _subject_arguments(e)
+    e.add_argument(
+        "--period",
+        type=positive_float("--period"),
+        help="gait period, s; default: the one a gains file of `cohort predict` names, else the "
+        "config's",
+    )
     cohort_cli.add_parser(sub)
     return p
 
@@ -161,15 +168,36 @@ def _flags_text(data: dict) -> str:
     return "; ".join(f"warning: {p}" for p in parts)
 
 
-def _evaluate_config(args) -> cfg.Config:
-    """--config, else the config.json beside the gains file (a run's own model and horizon)."""
+def _evaluate_config(args, made_for: dict) -> tuple[cfg.Config, dict]:
+    """--config, else the config.json beside the gains file (a run's own model and horizon);
+    its subject and period replaced by the flags', else by those the gains were predicted for.
+
+    Args:
+        made_for: `gainset.made_for` of the gains file.
+
+    Returns:
+        The config, and what of `made_for` it took (no flag gave it).
+    """
     path = args.config if args.config is not None else args.gains.parent / "config.json"
     if args.config is None and not path.exists():
         raise UsageError(
             f"exojax evaluate: no config.json beside {args.gains}: pass --config with the "
             "experiment the gains were tuned for"
         )
-    return cfg.override(cfg.load(path), height=args.height, mass=args.mass)
+    config = cfg.load(path)
+    flags = {"height": args.height, "mass": args.mass, "period": args.period}
+    # A model.file is used as written, so a predicted subject does not apply to it (a flag that
+    # sets one is refused with the rest of the config).
+    applies = ("period",) if config.model.file else tuple(flags)
+    taken = {k: v for k, v in made_for.items() if k in applies and flags[k] is None}
+    return cfg.override(config, **{**flags, **taken}), taken
+
+
+def _taken_text(taken: dict, gains: pathlib.Path) -> str:
+    """`height 1.68 m, mass 61 kg, period 2.2 s from gains.json`; '' where nothing was taken."""
+    units = {"height": "m", "mass": "kg", "period": "s"}
+    parts = [f"{key} {value:g} {units[key]}" for key, value in taken.items()]
+    return f"{', '.join(parts)} from {gains}" if parts else ""
 
 
 def evaluate(args) -> int:
@@ -178,7 +206,10 @@ def evaluate(args) -> int:
     from exojax import api, evaluation, gainset  # noqa: PLC0415
 
     gain_set = gainset.load(args.gains)
-    config = _evaluate_config(args)
+    config, taken = _evaluate_config(args, gainset.load_made_for(args.gains))
+    make_output_folder(args.out)
+    if taken:
+        print(_taken_text(taken, args.gains))
     metrics = api.evaluate(gain_set, config, args.backend)
     evaluation.write(args.out, metrics.data, metrics.traces, gain_set)
     itae = metrics.itae

@@ -55,6 +55,8 @@ def load_source(source: model.ModelSource) -> mujoco.MjModel:
         ModelError: one line naming the file and the key (see the module docstring).
     """
     path = source.file
+    if pathlib.Path(path).is_dir():
+        raise _fail(path, "model.file is a directory; name an MJCF file")
     if not pathlib.Path(path).is_file():
         raise _fail(path, "model.file: no such file")
     try:

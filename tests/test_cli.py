@@ -146,8 +146,13 @@ def test_evaluate_writes_metrics_and_traces(tmp_path):
         ("[control]\neffort_weight = -0.5\n", "control.effort_weight must not be negative"),
         ("[control]\nmin_phase_margin_deg = -30\n", "control.min_phase_margin_deg must be 0"),
         ("[control]\nmin_gain_margin_db = 'six'\n", "control.min_gain_margin_db must be float"),
-        ("[control]\nmin_gain_margin_db = inf\n", "control.min_gain_margin_db must be 0"),
-        ("[control]\nmin_phase_margin_deg = nan\n", "control.min_phase_margin_deg must be 0"),
+        ("[control]\nmin_gain_margin_db = inf\n", "control.min_gain_margin_db must be a finite"),
+        ("[control]\nmin_phase_margin_deg = nan\n", "control.min_phase_margin_deg must be a fin"),
+        ("[gait]\nperiod = inf\n", "gait.period must be a finite number, got inf"),
+        ("[cohort]\nduration_s = inf\n", "cohort.duration_s must be a finite number"),
+        ("[cohort]\nperiod_range = [1.6, inf]\n", "cohort.period_range[1] must be a finite"),
+        ("[run]\nsteps = 1000000000000\n", "run.steps makes a horizon of 1e+12 physics steps"),
+        ("[gait]\ncycles = 1e12\n", "gait.cycles x gait.period makes a horizon of 1e+15"),
     ],
 )
 def test_tune_bad_config_leaves_run_untouched(tmp_path, capsys, toml, expect):
@@ -374,3 +379,139 @@ def test_every_shipped_experiment_loads_and_builds_its_task():
     for path in sorted((ROOT / "experiments").glob("*.toml")):
         task = config.build_task(config.load(path))
         assert task.steps > 0 and np.isfinite(task.qref).all(), path
+
+
+def test_cohort_with_non_finite_or_huge_numbers_writes_nothing(tmp_path, capsys):
+    """`exojax cohort` refuses inf and a horizon past the limit in one line, exit 2, before its
+    run directory exists."""
+    for i, table in enumerate(
+        ("duration_s = inf", "period_range = [1.6, inf]", "duration_s = 1e12")
+    ):
+        path = _write(tmp_path / f"c{i}.toml", f"[cohort]\nn = 3\n{table}\n")
+        out = tmp_path / f"run{i}"
+        line = _one_line_exit_2(capsys, ["cohort", "--config", str(path), "--out", str(out)])
+        assert str(path) in line and table.split()[0] in line, line
+        assert not out.exists()
+
+
+@pytest.mark.parametrize("empty", ["", "  "])
+def test_an_empty_out_is_refused_by_every_command(tmp_path, capsys, monkeypatch, empty):
+    """--out "" (an unset shell variable) would be the working directory: every command that
+    takes --out refuses it in one line, exit 2, and writes nothing there."""
+    from exojax.experiments import compare
+
+    monkeypatch.chdir(tmp_path)
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    commands = [
+        ["tune", "--config", str(QUICK), "--out", empty],
+        ["evaluate", "--gains", str(gains), "--config", str(QUICK), "--out", empty],
+        ["cohort", "--config", str(QUICK), "--out", empty],
+        ["cohort", "predict", "--schedule", "s.json", "--height", "1.7", "--mass", "70"]
+        + ["--out", empty],
+    ]
+    for argv in commands:
+        assert "--out is empty" in _one_line_exit_2(capsys, argv), argv
+    assert compare.main(["--config", str(QUICK), "--out", empty]) == 2
+    assert "--out is empty" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.json"]
+
+
+def _predicted(tmp_path, period=2.2, height=1.68, mass=61.0):
+    """A gains file as `cohort predict` writes it."""
+    content = dict(
+        GOOD_GAINS,
+        subject={"height": height, "mass": mass},
+        period=period,
+        schedule=str(tmp_path / "schedule.json"),
+    )
+    return _write(tmp_path / "pred.json", json.dumps(content))
+
+
+def _qref_for(**changes):
+    return config.build_task(config.override(config.load(QUICK), **changes)).qref
+
+
+def test_evaluate_takes_the_period_and_subject_of_a_predicted_gains_file(tmp_path, capsys):
+    """A gains file of `cohort predict` is evaluated at its patient's period and subject (said
+    on one line), --period, --height and --mass win over it, and a plain gains file keeps the
+    config's period."""
+    pred = _predicted(tmp_path)
+    base = ["evaluate", "--gains", str(pred), "--config", str(QUICK)]
+    assert cli.main([*base, "--out", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == f"height 1.68 m, mass 61 kg, period 2.2 s from {pred}", out
+    report = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert report["subject"] == {"height": 1.68, "mass": 61.0}
+    qref = np.load(tmp_path / "a" / "traces.npz")["qref"]
+    np.testing.assert_array_equal(qref, _qref_for(period=2.2))
+    assert not np.array_equal(qref, _qref_for())
+    argv = [*base, "--out", str(tmp_path / "b"), "--period", "1.8", "--mass", "70"]
+    assert cli.main(argv) == 0
+    assert capsys.readouterr().out.splitlines()[0] == f"height 1.68 m from {pred}"
+    report = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert report["subject"] == {"height": 1.68, "mass": 70.0}
+    np.testing.assert_array_equal(
+        np.load(tmp_path / "b" / "traces.npz")["qref"], _qref_for(period=1.8)
+    )
+    plain = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    argv = ["evaluate", "--gains", str(plain), "--config", str(QUICK), "--out", str(tmp_path / "c")]
+    assert cli.main([*argv, "--period", "2.2"]) == 0
+    assert capsys.readouterr().out.startswith("ITAE ")
+    np.testing.assert_array_equal(
+        np.load(tmp_path / "c" / "traces.npz")["qref"], _qref_for(period=2.2)
+    )
+
+
+@pytest.mark.parametrize(
+    "extra, expect",
+    [
+        (["--period", "0"], "--period must be a positive number"),
+        (["--period", "inf"], "--period must be a positive number"),
+        (["--period", "nan"], "--period must be a positive number"),
+    ],
+)
+def test_evaluate_bad_period_is_one_line(tmp_path, capsys, extra, expect):
+    """--period is a positive finite number of seconds, like --height."""
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    argv = ["evaluate", "--gains", str(gains), "--config", str(QUICK), "--out", str(tmp_path / "o")]
+    assert expect in _one_line_exit_2(capsys, [*argv, *extra])
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_bad_period_in_a_predicted_gains_file_is_one_line(tmp_path, capsys):
+    """A predicted gains file whose period is no positive number is refused, naming the file."""
+    pred = _predicted(tmp_path, period=True)
+    argv = ["evaluate", "--gains", str(pred), "--config", str(QUICK), "--out", str(tmp_path / "o")]
+    line = _one_line_exit_2(capsys, argv)
+    assert str(pred) in line and "period must be a number" in line, line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("where", ["file", "proc"])
+def test_evaluate_checks_its_out_before_simulating(tmp_path, capsys, monkeypatch, where):
+    """An --out that is a file, or a folder that cannot be made, is one line and exit 2 before
+    the simulation runs."""
+    from exojax import api
+
+    def no_simulation(*_args, **_kwargs):
+        raise AssertionError("simulated before --out was checked")
+
+    monkeypatch.setattr(api, "evaluate", no_simulation)
+    gains = _write(tmp_path / "g.json", json.dumps(GOOD_GAINS))
+    out = _write(tmp_path / "taken", "x") if where == "file" else pathlib.Path("/proc/exojax/o")
+    argv = ["evaluate", "--gains", str(gains), "--config", str(QUICK), "--out", str(out)]
+    line = _one_line_exit_2(capsys, argv)
+    assert str(out) in line and ("is a file" if where == "file" else "cannot make") in line, line
+
+
+def test_a_predicted_subject_does_not_apply_to_a_model_file(tmp_path, capsys):
+    """A model.file is used as written: evaluate takes a predicted file's period for it, not
+    its subject (which the config would refuse)."""
+    pred = _predicted(tmp_path, period=1.8)
+    legs = ROOT / "tests" / "models" / "hanging_legs.toml"
+    argv = ["evaluate", "--gains", str(pred), "--config", str(legs), "--out", str(tmp_path / "o")]
+    assert cli.main(argv) in (0, 1)
+    assert capsys.readouterr().out.splitlines()[0] == f"period 1.8 s from {pred}"
+    loaded = config.load(legs)
+    expected = config.build_task(config.override(loaded, period=1.8)).qref
+    np.testing.assert_array_equal(np.load(tmp_path / "o" / "traces.npz")["qref"], expected)

@@ -147,6 +147,11 @@ def test_missing_file_is_refused(tmp_path):
     _refused(_source(tmp_path / "nowhere.xml"), "model.file: no such file")
 
 
+def test_a_directory_is_refused_as_one(tmp_path):
+    """A model.file that names a directory says so, not that the file is missing."""
+    _refused(_source(tmp_path), "model.file is a directory")
+
+
 def test_file_that_does_not_parse_is_refused(tmp_path):
     """MJCF that does not parse is one line with MuJoCo's message."""
     path = _variant(tmp_path, "</worldbody>", "")
