@@ -135,6 +135,12 @@ def plan(config: cfg.Config) -> Plan:
     periods = [p.period or config.gait.period for p in (default, *train, *held_out)]
     duration = cohort.duration_s or config.gait.cycles * max(periods)
     dt = cfg.build_model(config).opt.timestep
+    if not config.run.steps:
+        # The cohort's own horizon (its longest period x the gait's cycles, or duration_s):
+        # refused here in its own words, before a patient's config would refuse run.steps.
+        what = "cohort.duration_s" if cohort.duration_s else "gait.cycles x the longest period"
+        if (why := cfg.horizon_message(what, duration / dt, dt)) is not None:
+            raise CohortError(why)
     steps = config.run.steps or round(duration / dt)
     if "schedule" in cohort.modes and len(train) < 1 + len(cohort.schedule_features):
         raise CohortError(

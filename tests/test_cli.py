@@ -394,6 +394,15 @@ def test_cohort_with_non_finite_or_huge_numbers_writes_nothing(tmp_path, capsys)
         assert not out.exists()
 
 
+def test_a_cohort_horizon_past_the_limit_names_its_cause(tmp_path, capsys):
+    """A cohort's horizon from its longest gait period (a period_range of 1e9 s) is refused in
+    the cohort's words, not as one patient's run.steps."""
+    path = _write(tmp_path / "c.toml", "[cohort]\nn = 3\nperiod_range = [1.6, 1e9]\n")
+    line = _one_line_exit_2(capsys, ["cohort", "--config", str(path), "--out", str(tmp_path / "r")])
+    assert "gait.cycles x the longest period makes a horizon" in line, line
+    assert not (tmp_path / "r").exists()
+
+
 @pytest.mark.parametrize("empty", ["", "  "])
 def test_an_empty_out_is_refused_by_every_command(tmp_path, capsys, monkeypatch, empty):
     """--out "" (an unset shell variable) would be the working directory: every command that
