@@ -3,11 +3,18 @@
 orbax's CheckpointManager saves asynchronously, so the next iteration's rollout runs while the
 last one is written. A checkpoint is committed by renaming its directory, so a run killed in the
 middle of a save leaves only a temporary directory that restore ignores.
+
+Ctrl-C while a save is finishing interrupts orbax's wait for it, which orbax logs at ERROR with
+a traceback before re-raising; the command then reports the interrupt in its own one line, so
+those records are dropped (`_QuietInterrupt`). The checkpoints stay safe: one is committed only
+once its save has finished, so a resume starts from the last that did.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import logging
 import pathlib
 
 import jax
@@ -20,6 +27,28 @@ def _ocp():
 
     absl.logging.set_verbosity("error")
     return ocp
+
+
+class _QuietInterrupt(logging.Filter):
+    """Drops a log record that carries a KeyboardInterrupt: orbax logs an interrupted wait for a
+    save at ERROR with its traceback, and the command reports the interrupt itself in one line.
+    Every other record, errors included, passes."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (record.exc_info and isinstance(record.exc_info[1], KeyboardInterrupt))
+
+
+@contextlib.contextmanager
+def _quiet_interrupt():
+    """`_QuietInterrupt` on absl's logger (orbax logs through it) for the block's duration."""
+    import absl.logging  # noqa: PLC0415
+
+    logger, quiet = absl.logging.get_absl_logger(), _QuietInterrupt()
+    logger.addFilter(quiet)
+    try:
+        yield
+    finally:
+        logger.removeFilter(quiet)
 
 
 class Checkpoints:
@@ -37,15 +66,16 @@ class Checkpoints:
 
     def save(self, iteration: int, state, history: dict) -> None:
         ocp = self._ocp
-        self._manager.save(
-            iteration,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state),
-                # The save completes in the background: a copy keeps the next iteration's
-                # appends out of this checkpoint.
-                history=ocp.args.JsonSave(copy.deepcopy(history)),
-            ),
-        )
+        with _quiet_interrupt():  # save first waits for the previous save to finish
+            self._manager.save(
+                iteration,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(state),
+                    # The save completes in the background: a copy keeps the next iteration's
+                    # appends out of this checkpoint.
+                    history=ocp.args.JsonSave(copy.deepcopy(history)),
+                ),
+            )
 
     def restore(self, iteration: int, template):
         """The state (same pytree structure as `template`) and history saved at `iteration`."""
@@ -60,7 +90,10 @@ class Checkpoints:
         return out.state, dict(out.history)
 
     def close(self) -> None:
-        self._manager.wait_until_finished()
+        """Finish the pending save and close. Ctrl-C during the wait stops it quietly (see
+        `_QuietInterrupt`) and propagates; a save it leaves unfinished is not committed."""
+        with _quiet_interrupt():
+            self._manager.wait_until_finished()
         self._manager.close()
 
 

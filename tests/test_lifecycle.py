@@ -4,6 +4,7 @@ and exit status 2."""
 
 import importlib
 import json
+import logging
 import math
 import subprocess
 import sys
@@ -208,3 +209,37 @@ def test_user_errors_import_nothing():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "['exojax', 'exojax.args', 'exojax.lifecycle'] False"
+
+
+@pytest.mark.parametrize("waiting_in", ["close", "save"])
+def test_ctrl_c_while_a_save_finishes_is_not_logged(tmp_path, caplog, waiting_in):
+    """Ctrl-C while orbax waits for a pending save (in close, or in the next save): the
+    KeyboardInterrupt goes on to the command's one line, with no ERROR record (orbax's traceback)
+    on the way, and the checkpoint saved before it still restores."""
+    from exojax import checkpoint  # noqa: PLC0415
+
+    state = {"x": np.arange(3.0)}
+    store = checkpoint.Checkpoints(tmp_path / "checkpoints")
+    store.save(0, state, {"best": [1.0]})
+    # The save still finishing when Ctrl-C lands: orbax's thread, alive, its join interrupted.
+    thread = store._manager._finalize_thread.get_not_none()
+    thread.is_alive = lambda: True
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    thread.join = interrupted
+
+    caplog.set_level(logging.INFO)
+    with pytest.raises(KeyboardInterrupt):
+        if waiting_in == "close":
+            store.close()
+        else:
+            store.save(1, state, {"best": [0.5]})
+    del thread.is_alive, thread.join
+    store.close()
+    assert [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR] == []
+    store = checkpoint.Checkpoints(tmp_path / "checkpoints")
+    assert store.latest() == 0
+    np.testing.assert_array_equal(store.restore(0, state)[0]["x"], state["x"])
+    store.close()
