@@ -273,9 +273,14 @@ def run(
     run_directory = directory(out)
     plan_, choice = _prepare(config, run_directory, resume, force)
     out = run_directory.path
-    zn_results = zn_stage(plan_, out, zn_progress)
+    # Z-N can still refuse the cohort once its record is written (no sustained oscillation), as
+    # can a patient's task: a run it replaces is put back then, and deleted once both are done.
+    with run_directory.starting(resume, errors=(CohortError,)):
+        if not resume:
+            run_dir.record(out, config, choice)
+        zn_results = zn_stage(plan_, out, zn_progress)
+        tasks = [cfg.build_task(plan_.configs[p.id]) for p in plan_.scenarios]
     runs, which = make_runs(plan_, zn_results)
-    tasks = [cfg.build_task(plan_.configs[p.id]) for p in plan_.scenarios]
     with run_directory.checkpoints() as checkpoints:
         outcomes = batched_runs.run(
             tasks, runs, checkpoints, choice.backend, config.run.mjx_impl, progress, stop_after
@@ -292,8 +297,8 @@ def run(
 
 
 def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, force: bool):
-    """Refuse what cannot run before a file is written; the plan, the engine, the directory
-    (config.json and run.json recorded, or a resume's checked against them)."""
+    """Refuse what cannot run before a file is written; the plan and the engine (a resume
+    checked against its run's record; a new run's record is written by `run`)."""
     out = run_directory.path
     run_directory.check(resume, force)
     plan_ = plan(config)
@@ -308,9 +313,8 @@ def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, 
     choice = choose_backend(plan_, rows * width, run_dir.started_backend(out) if resume else None)
     if choice.backend == "mjx":
         cfg.require_mjx_impl(config.run.mjx_impl)
-    if not resume:
-        run_directory.start(force)
-    run_dir.prepare(out, config, choice, resume, force=False)
+    if resume:  # a new cohort's record is written by `run`, once its old run is set aside
+        run_dir.check_resume(out, config, choice)
     return plan_, choice
 
 

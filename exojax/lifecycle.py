@@ -1,24 +1,28 @@
 """A run directory's lifecycle (refuse, force, resume, checkpoint) and the one line for bad input.
 
-Every command that writes a run directory (`exojax tune`, `exojax.experiments.compare`, and any
-new one) goes through `RunDir`; every entry point ends through `run_command`, so that bad input is
-one line on stderr and exit status 2, never a traceback, whatever module raised it.
+Every command that writes a run directory (`exojax tune`, `exojax cohort`,
+`exojax.experiments.compare`, and any new one) goes through `RunDir`; every entry point ends
+through `run_command`, so that bad input is one line on stderr and exit status 2, never a
+traceback, whatever module raised it.
 
 A new command, start to end::
 
     from exojax import lifecycle
     from exojax.args import OneLineParser
 
-    FILES = ("cohort.json", "schedule.json", "report.md", "patients", "checkpoints")
+    FILES = ("config.json", "zn.json", "cohort.json", "report.md", "checkpoints")
 
     def _main(argv) -> int:
         args = parser().parse_args(argv)  # OneLineParser: a bad flag is a UsageError
         run = lifecycle.RunDir(args.out, FILES, kind="cohort")
         run.check(args.resume, args.force)  # refusals, before anything is written
         config = load_and_check_everything(args)  # bad input raises here, still before a write
-        run.start(args.force)  # --force clears FILES; then the directory exists
-        if args.resume:
-            stored = run.read_json("cohort.json")  # unreadable: a RunError, one line
+        with run.starting(args.resume):  # a new run sets the old run's files aside (--force)
+            if not args.resume:
+                run.write_json("config.json", config_dict)
+            zn_result = first_stage(run.path)  # bad input found only here (Z-N finds no
+            # oscillation): what the block wrote is removed and the old run put back
+        # the first stage done: the old run's files are deleted
         with run.checkpoints() as checkpoints:  # exojax.checkpoint.Checkpoints, closed after
             ...
         run.write_json("cohort.json", results)  # +inf as null: strict JSON
@@ -68,6 +72,11 @@ USER_ERRORS = (
 )
 
 
+# The hidden folder, inside a run directory, where a new run keeps the files of the run it
+# replaces until its first stage has succeeded (`RunDir.starting`).
+SET_ASIDE = ".replaced"
+
+
 class RunError(ValueError):
     """A run directory that cannot be used as asked; one line for the user."""
 
@@ -80,6 +89,7 @@ class RunDir:
         path: the directory (`--out`).
         files: the names (files or folders) a run of this kind writes: one of them present means
             the directory holds a run, and `--force` removes exactly these, nothing else.
+            `SET_ASIDE` is added to them: a replaced run kept there is part of the run.
         kind: the run's name in messages ("run", "comparison", ...).
         resume_from: the file a run has written once it can be resumed; `--resume` without it
             is refused. None: a resume of a directory with no run starts a fresh one.
@@ -92,6 +102,8 @@ class RunDir:
 
     def __post_init__(self):
         object.__setattr__(self, "path", pathlib.Path(self.path))
+        if SET_ASIDE not in self.files:
+            object.__setattr__(self, "files", (*self.files, SET_ASIDE))
 
     def holds_run(self) -> bool:
         """Whether the directory holds (part of) a run of this kind."""
@@ -120,18 +132,81 @@ class RunDir:
     def clear(self) -> None:
         """Remove the run's files (`files`) and only those: a user's own files stay."""
         for name in self.files:
-            path = self.path / name
-            if path.is_dir():
-                shutil.rmtree(path)
-            elif path.exists():
-                path.unlink()
+            _remove(self.path / name)
 
     def start(self, force: bool) -> None:
         """Make the directory ready to write: cleared first with `force`, then created. Call it
-        after `check` and after every other input is checked, so bad input writes nothing."""
+        after `check` and after every other input is checked, so bad input writes nothing. A
+        command whose first stage can still refuse the run once it has written starts with
+        `starting` instead."""
         if force:
             self.clear()
         self.path.mkdir(parents=True, exist_ok=True)
+
+    @contextlib.contextmanager
+    def starting(self, resume: bool, errors: Sequence[type[Exception]] = ()) -> Iterator[None]:
+        """A run's start up to the end of its first stage, undone where that stage refuses it.
+
+        Some bad input shows only once a run has begun writing (Z-N finds no sustained
+        oscillation after config.json and run.json are written), too late for `check`. So a new
+        run does not clear the run it replaces (`--force`): it moves that run's files into
+        `SET_ASIDE`. Where the block raises a user error (`user_errors(errors)`), the files it
+        wrote are removed and the old ones moved back: the directory is as it was, and a folder
+        this call created is removed again. Once the block ends, the old files are deleted.
+
+        Ctrl-C, a kill or a bug in the block leaves both: the new run resumes as any interrupted
+        run does, and its old files stay in `SET_ASIDE` until the next start or resume gets past
+        its first stage, or `--force` clears them. A resume sets nothing aside: its first stage
+        failing leaves the run as it was.
+
+        Call it after `check` and every other check of the input, in place of `start`.
+
+        Args:
+            resume: the run present is continued, not replaced.
+            errors: the command's own exception classes for bad input, beyond `user_errors()`.
+
+        Raises:
+            OSError: the directory cannot be made, or the old files cannot be moved.
+        """
+        if resume:
+            yield
+            self._drop_set_aside()
+            return
+        created = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        self.path.mkdir(parents=True, exist_ok=True)
+        # Files a start interrupted earlier set aside were replaced by the run present: it is
+        # that run which the new one replaces, and which is put back if the new one is refused.
+        self._drop_set_aside()
+        present = [name for name in self.files if (self.path / name).exists()]
+        if present:
+            (self.path / SET_ASIDE).mkdir()
+            for name in present:
+                (self.path / name).rename(self.path / SET_ASIDE / name)
+        try:
+            yield
+        except Exception as err:
+            if isinstance(err, user_errors(errors)):
+                self._put_back(created)
+            raise
+        self._drop_set_aside()
+
+    def _put_back(self, created: Sequence[pathlib.Path]) -> None:
+        """Undo a refused start: the new run's files removed, the set-aside ones moved back, the
+        folders the start made (`created`, innermost first) removed where they are empty."""
+        aside = self.path / SET_ASIDE
+        for name in self.files:
+            if name != SET_ASIDE:
+                _remove(self.path / name)
+        if aside.is_dir():
+            for entry in aside.iterdir():
+                entry.rename(self.path / entry.name)
+            aside.rmdir()
+        for folder in created:
+            with contextlib.suppress(OSError):  # a user's own file put there meanwhile
+                folder.rmdir()
+
+    def _drop_set_aside(self) -> None:
+        shutil.rmtree(self.path / SET_ASIDE, ignore_errors=True)
 
     def read_json(self, name: str) -> dict:
         """A JSON object the run wrote earlier (to resume it).
@@ -162,6 +237,14 @@ class RunDir:
             yield store
         finally:
             store.close()
+
+
+def _remove(path: pathlib.Path) -> None:
+    """A file or a folder (with what it holds), where it exists."""
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
 
 
 def json_safe(value):

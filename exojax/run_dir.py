@@ -71,43 +71,36 @@ def matches(stored: dict, config: cfg.Config) -> bool:
     return without_backend(json.loads(json.dumps(stored))) == without_backend(current)
 
 
-def prepare(
-    out: pathlib.Path,
-    config: cfg.Config,
-    choice: Choice,
-    resume: bool,
-    force: bool,
-) -> None:
-    """Makes `out` ready for a run: checks a resumed one; else (cleared first with `force`) records
-    config.json and run.json (the engine, why, and the predicted seconds).
+def check_resume(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
+    """Refuse a resume that would not continue the run in `out`. Writes nothing.
 
     Raises:
-        RunError: a resume with another configuration, on the other engine, or with an input file
-            (the gait CSV, the MJCF) whose content changed since the run started.
+        RunError: another configuration, the other engine, or an input file (the gait CSV, the
+            MJCF) whose content changed since the run started.
     """
-    if resume:
-        if not matches(_stored(out, "config.json"), config):
+    if not matches(_stored(out, "config.json"), config):
+        raise RunError(
+            f"{out} was started with another configuration; resume it with the "
+            "same config and options, or --force to start over"
+        )
+    # config.json names the input files by path only: their content must be the same too.
+    stored = _stored(out, "run.json").get("inputs", {}) if (out / "run.json").exists() else {}
+    for path, digest in input_digests(config).items():
+        if stored.get(path, digest) != digest:
             raise RunError(
-                f"{out} was started with another configuration; resume it with the "
-                "same config and options, or --force to start over"
+                f"{path} has changed since the run in {out} started: restore it, or --force "
+                "to start over"
             )
-        # config.json names the input files by path only: their content must be the same too.
-        stored = _stored(out, "run.json").get("inputs", {}) if (out / "run.json").exists() else {}
-        for path, digest in input_digests(config).items():
-            if stored.get(path, digest) != digest:
-                raise RunError(
-                    f"{path} has changed since the run in {out} started: restore it, or --force "
-                    "to start over"
-                )
-        # float32 MJX and the float64 C engine take different paths: a resume on the other
-        # engine would not end where the run would have.
-        started_on = started_backend(out)
-        if started_on not in (None, choice.backend):
-            raise RunError(
-                f"{out} was tuned on {started_on}; resume it there (--backend {started_on})"
-            )
-        return
-    directory(out).start(force)
+    # float32 MJX and the float64 C engine take different paths: a resume on the other
+    # engine would not end where the run would have.
+    started_on = started_backend(out)
+    if started_on not in (None, choice.backend):
+        raise RunError(f"{out} was tuned on {started_on}; resume it there (--backend {started_on})")
+
+
+def record(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
+    """A new run's record in `out` (which exists): config.json, and run.json (the engine, why,
+    the predicted seconds and the digests of the input files)."""
     (out / "config.json").write_text(json.dumps(cfg.to_dict(config), indent=2) + "\n")
     run_info = {"backend": choice.backend, "why": choice.reason}
     if choice.predicted_s:

@@ -333,7 +333,9 @@ def run(
 ) -> dict:
     """Tune, writing the run directory; returns result.json's content.
 
-    Stages: prepare (refusals, the engine, the run directory), seed (Z-N, the swarms), iterate
+    Stages: check (refusals, the task, the engine; nothing written), start (config.json,
+    run.json and Z-N up to zn.json; a user error there puts the directory back as it was, the run
+    `force` replaces included: `lifecycle.RunDir.starting`), seed (the swarms), iterate
     (checkpointed every iteration) and finish (re-score the candidates, write the outputs).
 
     Args:
@@ -344,18 +346,23 @@ def run(
         zn_progress: called by the Z-N stage after each joint kind (see `zn.run_zn`).
     """
     out = pathlib.Path(out)
-    task, choice = prepare(config, out, resume, force)
+    task, choice = _checked(config, out, resume, force)
     # On the C engine the swarm's small updates run on the host's CPU even where JAX sees an
     # accelerator: there each would be a kernel launch and a copy back, every iteration.
     where = jax.devices("cpu")[0] if choice.backend == "mujoco" else None
     with jax.default_device(where):
-        return _run(config, out, task, choice, stop_after, zn_result, progress, zn_progress)
+        started = time.perf_counter()
+        # Z-N can still refuse the run once its record is written (no sustained oscillation):
+        # a run it replaces is put back then, and deleted only once zn.json is written.
+        with run_dir.directory(out).starting(resume):
+            if not resume:
+                run_dir.record(out, config, choice)
+            zn_result = _zn_stage(out, task, config, zn_result, zn_progress)
+        return _run(config, out, task, choice, zn_result, started, stop_after, progress)
 
 
-def _run(config, out, task, choice, stop_after, zn_result, progress, zn_progress) -> dict:
-    """`run` past its refusals: seed, iterate, finish."""
-    started = time.perf_counter()
-    zn_result = _zn_stage(out, task, config, zn_result, zn_progress)
+def _run(config, out, task, choice, zn_result, started, stop_after, progress) -> dict:
+    """`run` past its first stage: seed the swarms from Z-N, iterate, finish."""
     # Z-N is per joint kind: with the sides apart, its gains seed both sides.
     zn_gains = gainset.GainSet(zn.zn_array(zn_result))
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
@@ -387,7 +394,17 @@ def _run(config, out, task, choice, stop_after, zn_result, progress, zn_progress
 
 def prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
     """Refuse what cannot run before a file is written; the task, the engine (a Choice), and
-    the run directory (config.json and run.json written, or a resume's checked)."""
+    the run directory (config.json and run.json written, or a resume's checked), as `run`
+    prepares it: for runs tuned elsewhere (`exojax.experiments.compare`)."""
+    task, choice = _checked(config, out, resume, force)
+    if not resume:
+        run_dir.directory(out).start(force)
+        run_dir.record(out, config, choice)
+    return task, choice
+
+
+def _checked(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
+    """Refuse what cannot run, writing nothing; the task and the engine (a Choice)."""
     run_dir.check(out, resume, force)
     task = cfg.build_task(config)
     zn.plans(task.mj_model, config.zn)  # Z-N's settings checked on the model before any write
@@ -395,7 +412,8 @@ def prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
     if choice.backend == "mjx":
         cfg.require_mjx_impl(config.run.mjx_impl)
     cfg.require_method(config.swarm.method)
-    run_dir.prepare(out, config, choice, resume, force)
+    if resume:
+        run_dir.check_resume(out, config, choice)
     return task, choice
 
 
