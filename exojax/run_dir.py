@@ -76,14 +76,15 @@ def check_resume(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
 
     Raises:
         RunError: another configuration, the other engine, or an input file (the gait CSV, the
-            MJCF) whose content changed since the run started.
+            MJCF, the cohort's patients) whose content changed since the run started.
     """
     if not matches(_stored(out, "config.json"), config):
         raise RunError(
             f"{out} was started with another configuration; resume it with the "
             "same config and options, or --force to start over"
         )
-    # config.json names the input files by path only: their content must be the same too.
+    # config.json names the input files by path only: their content must be the same too. A run
+    # recorded before a file was digested has no entry for it, and is not refused for it.
     stored = _stored(out, "run.json").get("inputs", {}) if (out / "run.json").exists() else {}
     for path, digest in input_digests(config).items():
         if stored.get(path, digest) != digest:
@@ -111,8 +112,10 @@ def record(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
 
 
 def input_digests(config: cfg.Config) -> dict:
-    """{path: sha256} of the files a configuration reads (its gait CSV, its MJCF)."""
-    paths = [p for p in (config.gait.file, config.model.file) if p]
+    """{path: sha256} of the files a configuration reads: its gait CSV, its MJCF and a cohort's
+    patients (`[cohort] file` and `holdout_file`)."""
+    named = (config.gait.file, config.model.file, config.cohort.file, config.cohort.holdout_file)
+    paths = [p for p in named if p]
     return {p: hashlib.sha256(pathlib.Path(p).read_bytes()).hexdigest() for p in paths}
 
 

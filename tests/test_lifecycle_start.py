@@ -1,6 +1,7 @@
 """A run's start, up to the end of its first stage: refused there (Z-N finds no sustained
 oscillation), the directory is left as it was, a run `--force` replaces included, for `exojax
-tune` and `exojax cohort` alike (`lifecycle.RunDir.starting`)."""
+tune` and `exojax cohort` alike (`lifecycle.RunDir.starting`); and a cohort's resume refuses
+patients files that changed."""
 
 import json
 import shutil
@@ -275,3 +276,32 @@ def test_cohort_refused_by_zn_leaves_the_directory_as_it_was(finished_cohort, tm
     assert cohort.run(cfg.load(good), fresh, stop_after=0) == {}
     assert (fresh / "patients" / "c" / "zn.json").exists()
     assert not (fresh / lifecycle.SET_ASIDE).exists()
+
+
+def test_cohort_resume_refuses_a_changed_patients_file(tmp_path, capsys):
+    """A patients file (training or held out) edited between an interrupt and --resume: one line,
+    exit 2, nothing touched. A run recorded before the patients files were digested resumes."""
+    config_path = _cohort_config(tmp_path)
+    out = tmp_path / "out"
+    assert cohort.run(cfg.load(config_path), out, stop_after=0) == {}
+    for name, edited in (
+        ("patients.csv", PATIENTS.replace("1.62,58", "1.90,95")),
+        ("held.csv", HELD.replace("1.70", "1.71")),
+    ):
+        original = (tmp_path / name).read_text()
+        (tmp_path / name).write_text(edited)
+        before = _snapshot(out)
+        argv = ["cohort", "--config", str(config_path), "--out", str(out), "--resume"]
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err == (
+            f"exojax: error: {tmp_path / name} has changed since the run in {out} started: "
+            "restore it, or --force to start over"
+        )
+        assert _snapshot(out) == before
+        (tmp_path / name).write_text(original)
+    record = json.loads((out / "run.json").read_text())
+    assert {str(tmp_path / "patients.csv"), str(tmp_path / "held.csv")} <= set(record["inputs"])
+    del record["inputs"]  # as a run recorded before the digests of the patients files
+    (out / "run.json").write_text(json.dumps(record))
+    assert cohort.run(cfg.load(config_path), out, resume=True, stop_after=0) == {}
