@@ -17,12 +17,11 @@ A new command, start to end::
         run = lifecycle.RunDir(args.out, FILES, kind="cohort")
         run.check(args.resume, args.force)  # refusals, before anything is written
         config = load_and_check_everything(args)  # bad input raises here, still before a write
-        with run.starting(args.resume):  # a new run sets the old run's files aside (--force)
+        with run.starting(args.resume):  # --force: the old run's files set aside, not deleted
             if not args.resume:
                 run.write_json("config.json", config_dict)
-            zn_result = first_stage(run.path)  # bad input found only here (Z-N finds no
-            # oscillation): what the block wrote is removed and the old run put back
-        # the first stage done: the old run's files are deleted
+            zn_result = first_stage(run.path)  # bad input seen only now: the old run put back
+        # past the first stage: the old run's files are deleted
         with run.checkpoints() as checkpoints:  # exojax.checkpoint.Checkpoints, closed after
             ...
         run.write_json("cohort.json", results)  # +inf as null: strict JSON
