@@ -279,15 +279,14 @@ def run(
     """
     started = time.perf_counter()
     run_directory = directory(out)
-    plan_, choice = _prepare(config, run_directory, resume, force)
+    plan_, choice, tasks = _prepare(config, run_directory, resume, force)
     out = run_directory.path
-    # Z-N can still refuse the cohort once its record is written (no sustained oscillation), as
-    # can a patient's task: a run it replaces is put back then, and deleted once both are done.
+    # Z-N can still refuse the cohort once its record is written (no sustained oscillation): a
+    # run it replaces is put back then, and deleted once the stage is done.
     with run_directory.starting(resume, errors=(CohortError,)):
         if not resume:
             run_dir.record(out, config, choice)
         zn_results = zn_stage(plan_, out, zn_progress)
-        tasks = [cfg.build_task(plan_.configs[p.id]) for p in plan_.scenarios]
     runs, which = make_runs(plan_, zn_results)
     with run_directory.checkpoints() as checkpoints:
         outcomes = batched_runs.run(
@@ -305,16 +304,17 @@ def run(
 
 
 def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, force: bool):
-    """Refuse what cannot run before a file is written; the plan and the engine (a resume
-    checked against its run's record; a new run's record is written by `run`)."""
+    """Refuse what cannot run before a file is written; the plan, the engine (a resume
+    checked against its run's record; a new run's record is written by `run`) and every
+    scenario's task."""
     out = run_directory.path
     run_directory.check(resume, force)
     plan_ = plan(config)
-    for p in plan_.scenarios:  # Z-N's settings checked on each model before any write
-        zn.plans(cfg.build_model(plan_.configs[p.id]), config.zn)
-        # So is each task (a gait file within the model's joint ranges, a foot clear of the
-        # floor): `run` builds them again after Z-N, a few hundredths of a second a patient.
-        cfg.build_task(plan_.configs[p.id])
+    # Z-N's settings and each task (a gait file within the model's joint ranges, a foot clear
+    # of the floor) checked on every scenario's model before any write.
+    tasks = [cfg.build_task(plan_.configs[p.id]) for p in plan_.scenarios]
+    for task in tasks:
+        zn.plans(task.mj_model, config.zn)
     width = tuning.rollouts_per_iteration(
         config.run.mode,
         config.swarm.particles,
@@ -326,7 +326,7 @@ def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, 
         cfg.require_mjx_impl(config.run.mjx_impl)
     if resume:  # a new cohort's record is written by `run`, once its old run is set aside
         run_dir.check_resume(out, config, choice)
-    return plan_, choice
+    return plan_, choice, tasks
 
 
 def _earlier_s(outcomes) -> float:
