@@ -60,3 +60,31 @@ def mjx_evaluate(cycle_task, mjx_device):
         return np.asarray(evaluate(mjx_device, gains), dtype=float)
 
     return score
+
+
+@pytest.fixture(scope="module")
+def zn_once():
+    """`zn.run_zn_many` computing each model's Z-N under each setting once for the module (Z-N
+    depends on the model and its settings alone), so that a module of many small cohorts pays
+    for each subject's searches once (`pytestmark = pytest.mark.usefixtures("zn_once")`). A
+    search that fails is not kept: it raises again."""
+    from exojax import zn  # noqa: PLC0415
+
+    cache, real = {}, zn.run_zn_many
+
+    def key(mj_model, config):
+        return config, mj_model.body_mass.tobytes(), mj_model.body_pos.tobytes()
+
+    def cached(mj_models, config=None, adrs=None, progress=None):
+        new = [m for m in mj_models if key(m, config) not in cache]
+        for m, result in zip(new, real(new, config), strict=True):
+            cache[key(m, config)] = result
+        results = [cache[key(m, config)] for m in mj_models]
+        for i, result in enumerate(results):
+            if progress is not None:
+                progress(i + 1, len(results), {"model": i, "result": result})
+        return results
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(zn, "run_zn_many", cached)
+        yield

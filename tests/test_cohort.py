@@ -23,27 +23,8 @@ PATIENTS = "id,height,mass,period\na,1.62,58,1.8\nb,1.75,72,2.0\nc,1.86,90,2.2\n
 HELD = {"d": "id,height,mass\nd,1.70,66\n", "e": "id,height,mass,period\ne,1.80,95,2.4\n"}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def zn_once():
-    """Z-N of each subject computed once for the module (it depends on the model alone)."""
-    cache, real = {}, zn.run_zn_many
-
-    def key(mj_model):
-        return mj_model.body_mass.tobytes(), mj_model.body_pos.tobytes()
-
-    def cached(mj_models, config=None, adrs=None, progress=None):
-        new = [m for m in mj_models if key(m) not in cache]
-        for m, result in zip(new, real(new, config), strict=True):
-            cache[key(m)] = result
-        results = [cache[key(m)] for m in mj_models]
-        for i, result in enumerate(results):
-            if progress is not None:
-                progress(i + 1, len(results), {"model": i, "result": result})
-        return results
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(zn, "run_zn_many", cached)
-        yield
+# Each subject's Z-N computed once for the module (conftest.zn_once).
+pytestmark = pytest.mark.usefixtures("zn_once")
 
 
 def _experiment(folder, held="d", iterations=2, **cohort_keys):

@@ -43,27 +43,8 @@ def _cohort_config(folder, extra: str = ""):
     return _write(folder, f"cohort{len(extra)}.toml", TINY + cohort_table + extra)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def zn_once():
-    """Each model's Z-N under each setting computed once for the module; failures are not kept."""
-    cache, real = {}, zn.run_zn_many
-
-    def key(mj_model, config):
-        return config, mj_model.body_mass.tobytes(), mj_model.body_pos.tobytes()
-
-    def cached(mj_models, config=None, adrs=None, progress=None):
-        new = [m for m in mj_models if key(m, config) not in cache]
-        for m, result in zip(new, real(new, config), strict=True):
-            cache[key(m, config)] = result
-        results = [cache[key(m, config)] for m in mj_models]
-        for i, result in enumerate(results):
-            if progress is not None:
-                progress(i + 1, len(results), {"model": i, "result": result})
-        return results
-
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(zn, "run_zn_many", cached)
-        yield
+# Each subject's Z-N computed once for the module (conftest.zn_once).
+pytestmark = pytest.mark.usefixtures("zn_once")
 
 
 @pytest.fixture(scope="module")
