@@ -313,10 +313,8 @@ def validate(config: Config) -> Config:
         ),
         (config.control.effort_weight >= 0, "control.effort_weight must not be negative"),
         *(
-            (
-                0 <= getattr(config.control, key) < math.inf,
-                f"control.{key} must be 0 (off) or a positive number",
-            )
+            # inf and NaN are refused by _finite_checks, first.
+            (getattr(config.control, key) >= 0, f"control.{key} must be 0 (off) or positive")
             for key in ("min_gain_margin_db", "min_phase_margin_deg")
         ),
         *control_loop.checks(config.loop),
