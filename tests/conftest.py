@@ -88,3 +88,25 @@ def zn_once():
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(zn, "run_zn_many", cached)
         yield
+
+
+@pytest.fixture(scope="session")
+def stop_and_resume():
+    """`stop_and_resume(config, folder, stop_after=2, zn_result=None)`: the config tuned whole in
+    folder/whole, and stopped after `stop_after` iterations in folder/part then resumed there;
+    returns (whole result, resumed result, whole history.json, resumed history.json)."""
+    import json  # noqa: PLC0415
+
+    from exojax import tuning  # noqa: PLC0415
+
+    def run(config, folder, stop_after=2, zn_result=None):
+        whole = tuning.run(config, folder / "whole", zn_result=zn_result)
+        part = tuning.run(config, folder / "part", stop_after=stop_after, zn_result=zn_result)
+        assert part == {}, "a stopped run returns no result"
+        resumed = tuning.run(config, folder / "part", resume=True)
+        histories = (
+            json.loads((folder / n / "history.json").read_text()) for n in ("whole", "part")
+        )
+        return (whole, resumed, *histories)
+
+    return run

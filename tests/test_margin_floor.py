@@ -156,11 +156,10 @@ def test_a_tune_held_to_a_floor_keeps_more_phase_margin(tunes):
 
 
 @pytest.mark.parametrize("backend, size", [("mujoco", (200, 6, 4)), ("mjx", (20, 3, 4))])
-def test_a_run_held_to_a_floor_resumes_to_the_same_gains(tmp_path, backend, size):
+def test_a_run_held_to_a_floor_resumes_to_the_same_gains(tmp_path, backend, size, stop_and_resume):
     """The factor depends on the gains alone, so a stopped and resumed run with a floor ends
     where an uninterrupted one does, on the C engine and on MJX (the factor passed to its
     fused iteration)."""
-    from exojax import tuning  # noqa: PLC0415
 
     steps, particles, iterations = size
     path = tmp_path / "c.toml"
@@ -169,13 +168,9 @@ def test_a_run_held_to_a_floor_resumes_to_the_same_gains(tmp_path, backend, size
         f"[swarm]\nparticles = {particles}\niterations = {iterations}\n"
         "[control]\nmin_gain_margin_db = 6\nmin_phase_margin_deg = 30\n"
     )
-    run_config = config.load(path)
-    whole = tuning.run(run_config, tmp_path / "whole")
-    assert tuning.run(run_config, tmp_path / "part", stop_after=2) == {}
-    resumed = tuning.run(run_config, tmp_path / "part", resume=True)
+    whole, resumed, h1, h2 = stop_and_resume(config.load(path), tmp_path)
     assert resumed["gains"] == whole["gains"] and resumed["itae"] == whole["itae"]
     assert resumed["margin_floor"] == whole["margin_floor"]
-    h1, h2 = (json.loads((tmp_path / n / "history.json").read_text()) for n in ("whole", "part"))
     assert h1["best"] == h2["best"] and h1["combined"] == h2["combined"]
 
 

@@ -180,24 +180,19 @@ def test_stopped_run_resumes_to_the_same_gains(tmp_path, backend, size):
         assert h1[key] == h2[key], key
 
 
-def test_a_run_in_a_noisy_loop_resumes_to_the_same_gains(tmp_path):
+def test_a_run_in_a_noisy_loop_resumes_to_the_same_gains(tmp_path, stop_and_resume):
     """With measurement noise (seeded per iteration, not drawn from a global state), delay and
     encoder counts, a stopped and resumed run ends with an uninterrupted run's gains; its
     result.json names the loop it was tuned in."""
-    from exojax import config, tuning
+    from exojax import config
 
     path = _config(tmp_path, steps=100, particles=4, iterations=4)
     path.write_text(
         path.read_text() + "[loop]\ncontrol_every = 2\ndelay_periods = 1\n"
         "encoder_counts = 16384\nnoise_std = 2e-4\nnoise_seed = 5\n"
     )
-    cfg = config.load(path)
-    whole = tuning.run(cfg, tmp_path / "whole")
-    assert tuning.run(cfg, tmp_path / "part", stop_after=2) == {}
-    resumed = tuning.run(cfg, tmp_path / "part", resume=True)
+    whole, resumed, h1, h2 = stop_and_resume(config.load(path), tmp_path)
     assert resumed["gains"] == whole["gains"] and resumed["itae"] == whole["itae"]
-    h1 = json.loads((tmp_path / "whole" / "history.json").read_text())
-    h2 = json.loads((tmp_path / "part" / "history.json").read_text())
     assert h1["best"] == h2["best"] and h1["combined"] == h2["combined"]
     controller = whole["controller"]
     assert controller["loop"]["noise_seed"] == 5 and controller["control_period_s"] == 0.004
@@ -450,23 +445,19 @@ def test_separate_result_and_gains_yaml_evaluate_per_joint(separate_run, tmp_pat
 
 
 @pytest.mark.parametrize("mode", ["per_joint", "cooperative", "joint"])
-def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode):
+def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode, stop_and_resume):
     """With the sides apart (six swarms, or one over 18 gains), a stopped and resumed run ends
     with an uninterrupted run's gains and history."""
-    from exojax import config, tuning
+    from exojax import config
 
     cfg = config.load(
         _config(tmp_path, steps=100, particles=3, iterations=4, sides="separate", mode=mode)
     )
     # The default model's Z-N stage, as the separate run computed it: shared to save time.
     zn_result = json.loads((separate_run[0] / "zn.json").read_text())
-    whole = tuning.run(cfg, tmp_path / "whole", zn_result=zn_result)
-    assert tuning.run(cfg, tmp_path / "part", stop_after=2, zn_result=zn_result) == {}
-    resumed = tuning.run(cfg, tmp_path / "part", resume=True)
+    whole, resumed, h1, h2 = stop_and_resume(cfg, tmp_path, zn_result=zn_result)
     assert list(whole["gains"]) == list(JOINT_NAMES)
     assert resumed["gains"] == whole["gains"] and resumed["itae"] == whole["itae"]
-    h1 = json.loads((tmp_path / "whole" / "history.json").read_text())
-    h2 = json.loads((tmp_path / "part" / "history.json").read_text())
     names = ["total"] if mode == "joint" else list(JOINT_NAMES)
     assert list(h1["best"]) == names
     for key in ("best", "combined", "w", "c1", "c2"):
