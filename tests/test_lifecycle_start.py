@@ -174,6 +174,16 @@ def test_a_second_refused_start_restores_the_interrupted_run(tmp_path):
     assert not (run.path / lifecycle.SET_ASIDE).exists()
 
 
+def _assert_forced_refusal_keeps(command, out, failing, tmp_path, capsys) -> None:
+    """`command --config failing --force` over a copy of the finished run in `out`: exit 2, the
+    Z-N refusal's one line, and every file of the copy byte for byte as before."""
+    copy = _copy(out, tmp_path)
+    before = _snapshot(copy)
+    assert cli.main([*command, "--config", str(failing), "--out", str(copy), "--force"]) == 2
+    _refused_by_zn(capsys)
+    assert _snapshot(copy) == before
+
+
 # exojax tune
 
 
@@ -183,11 +193,7 @@ def test_tune_refused_by_zn_with_force_leaves_the_finished_run_as_it_was(
     """--force with Z-N settings that find no oscillation: exit 2, one line, and every file of
     the finished run (and the user's own) byte for byte as before."""
     out, _, failing = finished_tune
-    copy = _copy(out, tmp_path)
-    before = _snapshot(copy)
-    assert cli.main(["tune", "--config", str(failing), "--out", str(copy), "--force"]) == 2
-    _refused_by_zn(capsys)
-    assert _snapshot(copy) == before
+    _assert_forced_refusal_keeps(["tune"], out, failing, tmp_path, capsys)
 
 
 def test_tune_refused_by_zn_in_a_new_directory_leaves_none_and_a_retry_starts(
@@ -245,11 +251,7 @@ def test_cohort_refused_by_zn_leaves_the_directory_as_it_was(finished_cohort, tm
     """A cohort: --force over a finished one with Z-N settings that find no oscillation leaves
     every file as it was; in a new directory it leaves none, and a retry starts without --force."""
     out, good, failing = finished_cohort
-    copy = _copy(out, tmp_path)
-    before = _snapshot(copy)
-    assert cli.main(["cohort", "--config", str(failing), "--out", str(copy), "--force"]) == 2
-    _refused_by_zn(capsys)
-    assert _snapshot(copy) == before
+    _assert_forced_refusal_keeps(["cohort"], out, failing, tmp_path, capsys)
     fresh = tmp_path / "new"
     assert cli.main(["cohort", "--config", str(failing), "--out", str(fresh)]) == 2
     _refused_by_zn(capsys)
