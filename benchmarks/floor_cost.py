@@ -7,7 +7,8 @@ import time
 
 import numpy as np
 
-from exojax import config, margin_floor
+from exojax import config
+from exojax.control import margin_floor
 
 c = config.load("experiments/hardware.toml")
 t = config.build_task(c)

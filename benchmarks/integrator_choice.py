@@ -11,7 +11,8 @@ import mujoco
 import numpy as np
 
 from exojax import config as cfg
-from exojax import model, rollout_mujoco, task
+from exojax.body import model, task
+from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench import particle_gains
 from exojax.experiments.step_cost import hlo_counts_by_loop_depth, traced_step
 

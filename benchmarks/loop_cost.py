@@ -22,7 +22,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from exojax import control_loop, model, rollout_mjx, rollout_mujoco, task
+from exojax.body import model, task
+from exojax.core import loop as control_loop
+from exojax.engines.mjx import rollout as rollout_mjx
+from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench import median_time, particle_gains
 
 ROBOT = control_loop.LoopConfig(

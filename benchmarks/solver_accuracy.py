@@ -13,7 +13,8 @@ the solver trips MJX runs a step. Figures in RESULTS.md (change 5).
 
 import numpy as np
 
-from exojax import model, rollout_mujoco, task
+from exojax.body import model, task
+from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench import particle_gains
 
 CONVERGED = (100, 50, 1e-12)

@@ -17,7 +17,8 @@ import time
 import numpy as np
 
 from exojax import config as cfg
-from exojax import native, zn
+from exojax import zn
+from exojax.engines.mujoco import native
 
 
 def patients(n: int) -> list:

@@ -9,16 +9,17 @@ For notebooks (see `exojax.api`)::
     metrics = exojax.evaluate(result, "experiments/quick.toml")
 
 `import exojax` stays light: jax and MuJoCo load only when a tune or an evaluation runs. The
-driver and the evaluation themselves are the modules `exojax.tuning` and `exojax.evaluation`.
+driver and the evaluation themselves are the modules `exojax.tuning.single` and `exojax.evaluation`.
 """
 
 import importlib
 
+from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
+
 __version__ = "0.1.0"
 
-JOINT_KINDS = ("hip", "knee", "ankle")
-JOINT_NAMES = ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r")
-GAIN_NAMES = ("kp", "ki", "kd")
+__all__ = ["GAIN_NAMES", "JOINT_KINDS", "JOINT_NAMES", "GainSet", "Metrics", "Result"]
+__all__ += ["evaluate", "tune"]
 
 # Names a notebook reaches from the package, and the module each is imported from on first use.
 _LAZY = {
@@ -26,7 +27,7 @@ _LAZY = {
     "evaluate": "exojax.api",
     "Result": "exojax.api",
     "Metrics": "exojax.api",
-    "GainSet": "exojax.gainset",
+    "GainSet": "exojax.core.gainset",
 }
 
 

@@ -20,7 +20,7 @@ import tempfile
 from collections.abc import Callable
 
 from exojax import config as cfg
-from exojax import gainset
+from exojax.core import gainset
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +53,7 @@ class Result:
 
     def to_dict(self) -> dict:
         """result.json's content (a copy; a diverged score, +inf, as None as in the file)."""
-        from exojax import run_dir  # noqa: PLC0415
+        from exojax.runs import run_dir  # noqa: PLC0415
 
         return run_dir.json_safe(copy.deepcopy(self.data))
 
@@ -106,7 +106,7 @@ def tune(
     progress: Callable[[int, int, dict, float], None] | None = None,
     zn_progress: Callable[[int, int, dict], None] | None = None,
 ) -> Result:
-    """Tune a configuration: Z-N, then the swarms; `exojax.tuning.run` with a notebook's defaults.
+    """Tune a configuration: Z-N, then the swarms; `exojax.tuning.single.run` with a notebook's defaults.
 
     Args:
         config: a Config, or the path of an experiment TOML or a run's config.json.
@@ -118,7 +118,7 @@ def tune(
     Returns:
         The Result (result.json's content).
     """
-    from exojax import tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
+    from exojax.tuning import single as tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
 
     config = load_config(config)
     report = {"progress": progress, "zn_progress": zn_progress}

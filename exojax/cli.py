@@ -1,4 +1,4 @@
-"""Command line: `python -m exojax {tune,evaluate,cohort}` (cohort: `exojax.cohort_cli`).
+"""Command line: `python -m exojax {tune,evaluate,cohort}` (cohort: `exojax.cohort.cli`).
 
 Bad input ends with one line on stderr and exit status 2, before any run directory is touched;
 an evaluation whose rollout diverged says so and exits 1. Both commands call `exojax.api`.
@@ -9,9 +9,11 @@ from __future__ import annotations
 import argparse
 import pathlib
 
-from exojax import cohort_cli, lifecycle, swarm
 from exojax import config as cfg
-from exojax.args import (
+from exojax.cohort import cli as cohort_cli
+from exojax.optim import swarm
+from exojax.runs import lifecycle
+from exojax.runs.args import (
     OneLineParser,
     UsageError,
     config_source,
@@ -107,7 +109,7 @@ def _itae_with_total(itae: dict) -> str:
 def _margins_text(data: dict) -> str:
     """`margins GM 9.1 dB PM 41 deg`: the worst over the groups ("inf" where no crossing limits
     a margin); empty for a result without margins (one written before they were kept)."""
-    from exojax import margins  # noqa: PLC0415
+    from exojax.control import margins  # noqa: PLC0415
 
     if "margins" not in data:
         return ""
@@ -124,7 +126,9 @@ def _print_margin_flags(data: dict) -> None:
 
 def tune(args) -> int:
     """`exojax tune`: tune into --out with progress bars, then print the result in one line."""
-    from exojax import api, margin_floor, progress  # noqa: PLC0415
+    from exojax import api  # noqa: PLC0415
+    from exojax.control import margin_floor  # noqa: PLC0415
+    from exojax.runs import progress  # noqa: PLC0415
 
     config = _tune_config(args)
     # With a margin floor the swarms' bests are their fitness, ITAE times the floor's factor.
@@ -203,7 +207,8 @@ def _taken_text(taken: dict, gains: pathlib.Path) -> str:
 def evaluate(args) -> int:
     """`exojax evaluate`: re-simulate the gains, write metrics.json and traces.npz; 0, or 1 if it
     diverged."""
-    from exojax import api, evaluation, gainset  # noqa: PLC0415
+    from exojax import api, evaluation  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
 
     gain_set = gainset.load(args.gains)
     config, taken = _evaluate_config(args, gainset.load_made_for(args.gains))

@@ -1,7 +1,7 @@
 """Re-simulate one gain set and report its metrics and traces (`python -m exojax evaluate`).
 
 A shared gain set (3 joint kinds) is reported per kind, left and right pooled as the objective
-pools them; a separate one (6 joints) per joint. Gains are read and checked by `exojax.gainset`.
+pools them; a separate one (6 joints) per joint. Gains are read and checked by `exojax.core.gainset`.
 """
 
 from __future__ import annotations
@@ -11,8 +11,12 @@ import pathlib
 
 import numpy as np
 
-from exojax import JOINT_NAMES, gainset, margins, metrics, rollout_mujoco, run_dir
 from exojax.config import Config, build_task
+from exojax.control import margins
+from exojax.core import gainset, metrics
+from exojax.core.joints import JOINT_NAMES
+from exojax.engines.mujoco import rollout as rollout_mujoco
+from exojax.runs import run_dir
 
 
 def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict]:
@@ -27,12 +31,12 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         metrics.json's content (per joint kind, or per joint for a separate set, ITAE with its
         "total", "diverged": true where the rollout diverged, the "subject" simulated or the
         user's "model_file", the stability "margins" per group and their "margin_flags", see
-        `exojax.margins`) and the traces.
+        `exojax.control.margins`) and the traces.
     """
     gain_set = gainset.coerce(gains)
     task = build_task(config)
     if backend == "mjx":
-        from exojax import rollout_mjx  # noqa: PLC0415
+        from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
 
         tr = rollout_mjx.traces(task, gain_set.values)
     else:

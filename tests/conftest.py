@@ -25,7 +25,11 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 absl.logging.set_verbosity(absl.logging.ERROR)
 
-from exojax import model, rollout_mjx, task  # noqa: E402
+from exojax.body import (
+    model,  # noqa: E402
+    task,  # noqa: E402
+)
+from exojax.engines.mjx import rollout as rollout_mjx  # noqa: E402
 
 CYCLE_STEPS = 1000  # one 2 s gait cycle at the model's 2 ms step
 MJX_PARTICLES = 4  # the one batch size the shared MJX program is compiled for
@@ -97,7 +101,7 @@ def stop_and_resume():
     returns (whole result, resumed result, whole history.json, resumed history.json)."""
     import json  # noqa: PLC0415
 
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     def run(config, folder, stop_after=2, zn_result=None):
         whole = tuning.run(config, folder / "whole", zn_result=zn_result)

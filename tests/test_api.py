@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 import exojax
-from exojax import api, gainset
+from exojax import api
+from exojax.core import gainset
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 QUICK = ROOT / "experiments" / "quick.toml"

@@ -6,8 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from exojax import batched_runs, checkpoint, tuning, zn
 from exojax import config as cfg
+from exojax import zn
+from exojax.runs import checkpoint
+from exojax.tuning import batched as batched_runs
+from exojax.tuning import single as tuning
 
 STEPS, PARTICLES, ITERATIONS = 200, 4, 3
 
@@ -181,7 +184,7 @@ def _noisy_runs(configs, zn_result):
 
 def _noisy_floors(configs, tasks):
     """Each scenario's margin floor: experiments/hardware.toml holds its tunes to 6 dB, 30 deg."""
-    from exojax import margin_floor  # noqa: PLC0415
+    from exojax.control import margin_floor  # noqa: PLC0415
 
     floors = [
         margin_floor.MarginFloor.of_task(t, c.gait.period, c.zn)
@@ -224,7 +227,9 @@ def test_noisy_batch_resumed_equals_runs_alone(tmp_path, noisy, noisy_zn_result)
 def test_scenarios_stream_reads_that_streams_noise(noisy_zn_result):
     """scenarios.evaluate with a stream equals rollout_mujoco.evaluate on that stream's table,
     and another stream scores other numbers (the noise is on)."""
-    from exojax import control_loop, rollout_mujoco, scenarios  # noqa: PLC0415
+    from exojax.core import loop as control_loop  # noqa: PLC0415
+    from exojax.engines import scenarios  # noqa: PLC0415
+    from exojax.engines.mujoco import rollout as rollout_mujoco  # noqa: PLC0415
 
     task = cfg.build_task(_noisy_config(0, "apso"))
     gains = np.repeat(zn.zn_array(noisy_zn_result)[None], 2, axis=0)

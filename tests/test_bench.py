@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from exojax import native
+from exojax.engines.mujoco import native
 from exojax.experiments import bench
 
 

@@ -11,7 +11,10 @@ import sys
 import numpy as np
 import pytest
 
-from exojax import JOINT_NAMES, cli, config, margins, rollout_mujoco
+from exojax import cli, config
+from exojax.control import margins
+from exojax.core.joints import JOINT_NAMES
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 QUICK = ROOT / "experiments" / "quick.toml"

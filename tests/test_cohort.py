@@ -7,17 +7,14 @@ import shutil
 import numpy as np
 import pytest
 
-from exojax import (
-    JOINT_KINDS,
-    cli,
-    cohort,
-    cohort_heldout,
-    cohort_patients,
-    cohort_schedule,
-    gainset,
-    zn,
-)
+from exojax import cli, zn
 from exojax import config as cfg
+from exojax.cohort import heldout as cohort_heldout
+from exojax.cohort import patients as cohort_patients
+from exojax.cohort import pipeline as cohort
+from exojax.cohort import schedule as cohort_schedule
+from exojax.core import gainset
+from exojax.core.joints import JOINT_KINDS
 
 PATIENTS = "id,height,mass,period\na,1.62,58,1.8\nb,1.75,72,2.0\nc,1.86,90,2.2\n"
 HELD = {"d": "id,height,mass\nd,1.70,66\n", "e": "id,height,mass,period\ne,1.80,95,2.4\n"}

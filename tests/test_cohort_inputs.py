@@ -8,8 +8,11 @@ import warnings
 import numpy as np
 import pytest
 
-from exojax import cli, cohort, cohort_patients, cohort_schedule
-from exojax.cohort_patients import CohortError
+from exojax import cli
+from exojax.cohort import patients as cohort_patients
+from exojax.cohort import pipeline as cohort
+from exojax.cohort import schedule as cohort_schedule
+from exojax.cohort.patients import CohortError
 
 HEADER = "id,height,mass\n"
 

@@ -10,7 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from exojax import JOINT_KINDS, JOINT_NAMES, cli
+from exojax import cli
+from exojax.core.joints import JOINT_KINDS, JOINT_NAMES
 from exojax.experiments import compare, render, report
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
@@ -162,7 +163,8 @@ def test_report_has_every_methods_margins_flags_and_bounds(tiny):
     Z-N's are its set's margins in the same loop; report.md's table holds their mean ± sd per
     joint kind, the sets flagged and the gains at a bound, per method."""
     from exojax import config as cfg
-    from exojax import gainset, tuning
+    from exojax.core import gainset
+    from exojax.tuning import single as tuning
 
     config, out, results, text = tiny
     for method in ("pso", "apso"):
@@ -256,7 +258,8 @@ def test_a_run_without_kept_margins_gets_them_computed(tiny):
     """A tune's result.json written before margins were kept: the comparison computes them as
     `tuning.finished_result` would have, and at_bound as `tuning.at_bound`; kept ones are read."""
     from exojax import config as cfg
-    from exojax import gainset, tuning
+    from exojax.core import gainset
+    from exojax.tuning import single as tuning
 
     config, out, results, _ = tiny
     run = results["methods"]["apso"][0]
@@ -410,7 +413,7 @@ def test_batched_tunes_equal_the_tunes_run_one_by_one(tiny, tmp_path):
     """The comparison tunes every method and seed together, yet each run directory's result and
     history are those `tuning.run` gives that run alone (the seconds aside)."""
     from exojax import config as cfg
-    from exojax import tuning
+    from exojax.tuning import single as tuning
 
     _, out, results, _ = tiny
     for method in ("pso", "apso"):
@@ -437,7 +440,7 @@ def test_killed_batch_resumes_to_the_same_comparison(tiny, tmp_path, monkeypatch
     """The tunes run in one engine call per iteration; a comparison killed after one iteration
     resumes from the batch's checkpoint and ends with the uninterrupted one's gains."""
     from exojax import config as cfg
-    from exojax import scenarios
+    from exojax.engines import scenarios
 
     config_path, _, results, _ = tiny
     calls = []

@@ -8,7 +8,7 @@ import pathlib
 import pytest
 
 from exojax import config as cfg
-from exojax import model
+from exojax.body import model
 
 MODELS = pathlib.Path(__file__).resolve().parent / "models"
 INF = math.inf

@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 from mujoco import batch
 
-from exojax import config, control_loop, metrics, native, pid, rollout_mjx, rollout_mujoco, task
+from exojax import config
+from exojax.body import task
+from exojax.core import loop as control_loop
+from exojax.core import metrics, pid
+from exojax.engines.mjx import rollout as rollout_mjx
+from exojax.engines.mujoco import native
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 BASE = np.array([[600.0, 300.0, 30.0], [400.0, 200.0, 20.0], [150.0, 60.0, 5.0]])
 # Every part on: a 250 Hz controller on the 2 ms physics step, one period of delay, a 14-bit

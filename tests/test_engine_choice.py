@@ -7,7 +7,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from exojax import engine_choice as ec
+from exojax.engines import choice as ec
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

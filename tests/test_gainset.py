@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
-from exojax import JOINT_NAMES, gainset, run_dir, zn
+from exojax import zn
+from exojax.core import gainset
+from exojax.core.joints import JOINT_NAMES
+from exojax.runs import run_dir
 
 SHARED = np.array([[600.0, 300.0, 30.0], [400.0, 200.0, 20.0], [150.0, 60.0, 5.0]])
 SEPARATE = np.concatenate([SHARED, SHARED * 0.5])

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from exojax import cli, config, gait_file, model, rollout_mujoco, trajectory
-from exojax.gait_file import GaitError
+from exojax import cli, config
+from exojax.body import gait_file, model, trajectory
+from exojax.body.gait_file import GaitError
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "experiments" / "example_gait.csv"
@@ -342,7 +344,7 @@ def test_a_resume_refuses_a_gait_file_changed_since_the_run_started(tmp_path, ca
     """config.json names the gait file by path; its content is recorded too, so a kill, an edit of
     the file and --resume is one line and exit 2 (the run untouched), and the restored file
     resumes."""
-    from exojax import tuning
+    from exojax.tuning import single as tuning
 
     gait = tmp_path / "gait.csv"
     original = (ROOT / "experiments" / "example_gait.csv").read_text()

@@ -12,9 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from exojax import config, lifecycle, run_dir
-from exojax.args import OneLineParser, UsageError
+from exojax import config
 from exojax.experiments import compare
+from exojax.runs import lifecycle, run_dir
+from exojax.runs.args import OneLineParser, UsageError
 
 FILES = ("result.json", "checkpoints")
 
@@ -208,7 +209,7 @@ def test_user_errors_import_nothing():
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
-    assert out.strip() == "['exojax', 'exojax.args', 'exojax.lifecycle'] False"
+    assert out.strip() == "['exojax', 'exojax.runs.args', 'exojax.runs.lifecycle'] False"
 
 
 @pytest.mark.parametrize("waiting_in", ["close", "save"])
@@ -216,7 +217,7 @@ def test_ctrl_c_while_a_save_finishes_is_not_logged(tmp_path, caplog, waiting_in
     """Ctrl-C while orbax waits for a pending save (in close, or in the next save): the
     KeyboardInterrupt goes on to the command's one line, with no ERROR record (orbax's traceback)
     on the way, and the checkpoint saved before it still restores."""
-    from exojax import checkpoint  # noqa: PLC0415
+    from exojax.runs import checkpoint  # noqa: PLC0415
 
     state = {"x": np.arange(3.0)}
     store = checkpoint.Checkpoints(tmp_path / "checkpoints")

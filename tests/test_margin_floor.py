@@ -9,7 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from exojax import JOINT_KINDS, cli, config, gainset, margin_floor, margins, rollout_mujoco
+from exojax import cli, config
+from exojax.control import margin_floor, margins
+from exojax.core import gainset
+from exojax.core.joints import JOINT_KINDS
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 PERIOD = 2.0  # s, the default gait's cycle
 # Z-N's gains on the paper's subject (zn.run_zn with the default settings, rounded): phase
@@ -178,7 +182,8 @@ def test_batched_runs_hold_a_run_to_its_floor_as_the_tuner_does(tunes):
     """The quick tune through exojax.batched_runs (as compare and the methods study run it):
     with the scenario's floor it ends with the held tune's gains, without it with the plain
     tune's, and the two differ (the floor changed the outcome)."""
-    from exojax import batched_runs, zn  # noqa: PLC0415
+    from exojax import zn  # noqa: PLC0415
+    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
 
     plain, _, held, tmp = tunes
     assert plain["gains"] != held["gains"]
@@ -200,7 +205,8 @@ def test_the_mjx_iteration_hands_its_swarms_the_weighted_fitness(tmp_path):
     30 deg floor, so the factor is above 1 somewhere and the test can tell the two apart)."""
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from exojax import swarm, tuning  # noqa: PLC0415
+    from exojax.optim import swarm  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     path = tmp_path / "c.toml"
     path.write_text(

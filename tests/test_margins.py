@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from exojax import linear_loop, margins, pid, zn
+from exojax import zn
+from exojax.control import linear_loop, margins
+from exojax.core import pid
 
 DT = 0.002
 TAU = 0.005  # the derivative filter's constant, s
@@ -258,7 +260,7 @@ def test_a_task_in_a_robot_like_loop_has_the_margins_of_its_rate_and_delay(cycle
     """`of_task` reads the hold and the delay from the task's [loop]; they cost phase."""
     import dataclasses  # noqa: PLC0415
 
-    from exojax import control_loop  # noqa: PLC0415
+    from exojax.core import loop as control_loop  # noqa: PLC0415
 
     robot = dataclasses.replace(
         cycle_task, loop=control_loop.LoopConfig(control_every=2, delay_periods=1)

@@ -4,7 +4,8 @@ on synthetic traces."""
 import numpy as np
 import pytest
 
-from exojax import JOINT_KINDS, metrics
+from exojax.core import metrics
+from exojax.core.joints import JOINT_KINDS
 
 
 @pytest.mark.parametrize(("duration", "samples"), [(1.0, 2), (3.0, 301), (8.0, 4001)])

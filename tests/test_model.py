@@ -12,9 +12,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import JOINT_NAMES, gait_file, model, rollout_mujoco, task, trajectory
 from exojax import config as cfg
-from exojax.anthropometry import Subject
+from exojax.body import gait_file, model, task, trajectory
+from exojax.body.anthropometry import Subject
+from exojax.core.joints import JOINT_NAMES
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 HEIGHT, MASS = 1.755, 74.2  # the paper's subject
 # Winter: mass fraction, length / height, centre of mass and radius of gyration / length.

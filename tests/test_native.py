@@ -11,7 +11,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import model, native, pid, rollout_mujoco, task, zn
+from exojax import zn
+from exojax.body import model, task
+from exojax.core import pid
+from exojax.engines.mujoco import native
+from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench import particle_gains
 
 pytestmark = pytest.mark.skipif(not native.available(), reason="the native loop does not load")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from exojax import pid
+from exojax.core import pid
 
 DT, TAU = 0.002, 0.005  # the model's step and the task's derivative filter
 NO_LIMIT = np.full(3, np.inf)

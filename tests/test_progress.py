@@ -2,7 +2,7 @@
 
 import io
 
-from exojax.progress import Progress
+from exojax.runs.progress import Progress
 
 
 def test_a_log_gets_a_plain_line_every_five_percent_and_at_the_end():

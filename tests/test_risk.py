@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from exojax import risk
+from exojax.core import risk
 
 
 def test_cvar_known_answer():

@@ -9,7 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import metrics, model, rollout_mjx, rollout_mujoco, task
+from exojax.body import model, task
+from exojax.core import metrics
+from exojax.engines.mjx import rollout as rollout_mjx
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 BASE = np.array([[600.0, 300.0, 30.0], [400.0, 200.0, 20.0], [150.0, 60.0, 5.0]])
 # Three sensible gain sets. 0.5 * BASE is deliberately not among them: with it the left toe

@@ -16,7 +16,10 @@ import numpy as np
 import pytest
 
 from exojax import config as cfg
-from exojax import native, rollout_mujoco, scenarios, sharding
+from exojax.engines import scenarios
+from exojax.engines.mjx import sharding
+from exojax.engines.mujoco import native
+from exojax.engines.mujoco import rollout as rollout_mujoco
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 # (height m, mass kg, gait period s): a small light subject on a quick gait, the paper's
@@ -116,7 +119,7 @@ def test_a_batch_of_tasks_with_other_controls_or_horizons_is_refused(tasks):
 def noisy_loop(seed: int):
     """A loop with measurement noise large enough that two streams score apart by more than
     the engines' parity tolerance."""
-    from exojax import control_loop  # noqa: PLC0415
+    from exojax.core import loop as control_loop  # noqa: PLC0415
 
     return control_loop.LoopConfig(noise_std=0.01, noise_seed=seed)
 
@@ -125,7 +128,7 @@ def test_mjx_reads_the_noise_stream_asked_for(tasks):
     """With noise on, MJX's scenario evaluator asked for a stream scores what the C engine does
     on that stream (the device's noise leaf swapped), and the evaluation stream otherwise."""
     jax = pytest.importorskip("jax")
-    from exojax import control_loop  # noqa: PLC0415
+    from exojax.core import loop as control_loop  # noqa: PLC0415
 
     short = [dataclasses.replace(t, qref=t.qref[:60], loop=noisy_loop(0)) for t in tasks[:2]]
     batch = scenarios.stack(short)
@@ -141,7 +144,7 @@ def test_mjx_reads_the_noise_stream_asked_for(tasks):
 
 def test_stacking_identical_tasks_stacks_no_leaf():
     """Two separately built tasks of the same subject and gait share every device leaf."""
-    from exojax import scenarios_mjx  # noqa: PLC0415
+    from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
 
     same = scenarios.stack([subject_task(*SUBJECTS[1]), subject_task(*SUBJECTS[1])])
     assert scenarios_mjx.stacked_leaves(scenarios_mjx.put(same)) == []
@@ -150,7 +153,7 @@ def test_stacking_identical_tasks_stacks_no_leaf():
 def test_stacked_fields_are_each_subjects_own_compiled_constants(tasks, cohort):
     """Every stacked leaf's row s is scenario s's own: its compiled model's mass-derived
     constants (not scenario 0's, not rescaled), its reference and initial state."""
-    from exojax import scenarios_mjx  # noqa: PLC0415
+    from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
 
     stacked = scenarios_mjx.put(cohort)
     paths = scenarios_mjx.stacked_leaves(stacked)

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from exojax import search_space, swarm
+from exojax.optim import search_space, swarm
 
 # Compiling is most of the cost on a small CPU, so the tests share one jitted init and update
 # and, where they can, one shape (G, P, D) = (6, 8, 3) and one config.

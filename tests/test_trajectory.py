@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from exojax import gait_file, model, trajectory
+from exojax.body import gait_file, model, trajectory
 
 GAIT = trajectory.default_gait_config()
 CYCLE = gait_file.cycle_for(GAIT)

@@ -12,7 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from exojax import JOINT_KINDS, JOINT_NAMES, cli, config, gainset, margins
+from exojax import cli, config
+from exojax.control import margins
+from exojax.core import gainset
+from exojax.core.joints import JOINT_KINDS, JOINT_NAMES
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 QUICK = ROOT / "experiments" / "quick.toml"
@@ -163,7 +166,8 @@ def test_pso_baseline_runs(tmp_path):
 def test_stopped_run_resumes_to_the_same_gains(tmp_path, backend, size):
     """A run stopped after some iterations and resumed ends with an uninterrupted run's gains,
     on the C engine and on MJX (whose loop queues the next iteration ahead of the checkpoint)."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     cfg = config.load(_config(tmp_path, backend=backend, **size))
     whole = tuning.run(cfg, tmp_path / "whole")
@@ -202,7 +206,9 @@ def test_a_run_in_a_noisy_loop_resumes_to_the_same_gains(tmp_path, stop_and_resu
 def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatch):
     """A run `auto` put on the C engine resumes there where JAX now sees an accelerator (whose
     figures would pick MJX); naming the other engine is refused with one line."""
-    from exojax import config, run_dir, tuning
+    from exojax import config
+    from exojax.runs import run_dir
+    from exojax.tuning import single as tuning
 
     cfg = config.load(_config(tmp_path, iterations=3, backend="auto"))
     assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
@@ -229,7 +235,8 @@ SLOW_MJX = {
 def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
     """With an accelerator and figures where MJX is far slower at this batch, auto takes the C
     engine, and run.json says why with both predictions."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
     monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
@@ -245,7 +252,8 @@ def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
 def test_auto_counts_every_run_of_a_batch(tmp_path, monkeypatch):
     """Runs iterated together are one engine call of all their rollouts: auto sizes the batch by
     all of them (7 rollouts a run here), so many runs can take the engine one run would not."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
     monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
@@ -259,7 +267,8 @@ def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_
     """One implementation's figures never stand in for the other's: with `mjx_impl = "warp"` auto
     looks for the warp one's own (an entry named "device (warp)") and says so where there are
     none."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
     monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
@@ -286,7 +295,8 @@ def test_auto_takes_the_c_engine_for_the_paper_tune_on_an_h100_with_warp(monkeyp
     engine's native loop 2.3 M on 16 threads), the paper's 31 rollouts x 150 calls finish first
     on the C engine, as the tunes measured on that kind of machine did (35 s against 237 s; the
     prediction counts the rollouts' physics only)."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
     monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:NVIDIA H100 80GB HBM3")
@@ -467,7 +477,8 @@ def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode, s
 def test_a_run_started_before_sides_existed_resumes(tmp_path):
     """A config.json written before `run.sides` existed (no such key) resumes as the shared run
     it was, instead of being refused as another configuration."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     cfg = config.load(_config(tmp_path, steps=100, particles=3, iterations=2))
     assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
@@ -483,7 +494,8 @@ def test_spso_and_cmaes_tune_and_resume_with_restarts(tmp_path, method):
     """SPSO and CMA-ES tune through the same driver with 2 restarts (result keys present), and a
     run stopped after one iteration resumes to an uninterrupted run's gains (CMA-ES's state,
     evosax's inside, is restored as the type it was saved as)."""
-    from exojax import config, tuning
+    from exojax import config
+    from exojax.tuning import single as tuning
 
     path = _config(tmp_path, steps=100, particles=4, iterations=3, method=method)
     cfg = config.override(config.load(path), restarts=2)

@@ -13,18 +13,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax import (
-    JOINT_KINDS,
-    anthropometry,
-    linear_loop,
-    model,
-    native,
-    rollout_mujoco,
-    task,
-    tuning,
-    zn,
-)
 from exojax import config as cfg
+from exojax import zn
+from exojax.body import anthropometry, model, task
+from exojax.control import linear_loop
+from exojax.core.joints import JOINT_KINDS
+from exojax.engines.mujoco import native
+from exojax.engines.mujoco import rollout as rollout_mujoco
+from exojax.tuning import single as tuning
 
 PENDULUM = pathlib.Path(__file__).parent / "models" / "pendulum.xml"
 DT = 0.002

@@ -38,8 +38,11 @@ import time
 import numpy as np
 
 from exojax import config as cfg
-from exojax import engine_choice, lifecycle, native, rollout_mujoco
-from exojax.args import OneLineParser, UsageError, int_at_least, positive_int
+from exojax.engines import choice as engine_choice
+from exojax.engines.mujoco import native
+from exojax.engines.mujoco import rollout as rollout_mujoco
+from exojax.runs import lifecycle
+from exojax.runs.args import OneLineParser, UsageError, int_at_least, positive_int
 
 PAPER = pathlib.Path(__file__).resolve().parents[2] / "experiments" / "paper.toml"
 
@@ -66,7 +69,8 @@ def bench_mjx(
 ) -> list[dict]:
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from exojax import rollout_mjx, tuning  # noqa: PLC0415
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     device = rollout_mjx.put(task) if impl == "jax" else None
     evaluate = rollout_mjx.make_evaluate(task, unroll=unroll, precision=precision)
@@ -195,7 +199,7 @@ def bench_mujoco(task, batches, repeats, save=lambda rows: None, floor=True) -> 
 
 def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> dict:
     """Wall time of the paper-sized tune (Z-N + 150 iterations x 30 particles x 3 joints)."""
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     walls = {}
     for backend in backends:
@@ -232,7 +236,7 @@ def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> 
 def plot(rows, path: pathlib.Path, title: str) -> None:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
-    from exojax import plots  # noqa: PLC0415, F401  (sets the headless backend)
+    from exojax.runs import plots  # noqa: PLC0415, F401  (sets the headless backend)
 
     fig, ax = plt.subplots(figsize=(6.4, 4.0), layout="constrained")
     for backend, marker in (("mjx", "o"), ("mujoco", "s"), ("mujoco_open_loop", "^")):
@@ -317,9 +321,9 @@ def bench_cohort(
 
     MJX's rows run once per entry of `device_counts`: the batch split over the first that many
     JAX devices (None: all of them); a split row records the cross-device operations compiled
-    into its call (`exojax.sharding.collectives`).
+    into its call (`exojax.engines.mjx.sharding.collectives`).
     """
-    from exojax import scenarios  # noqa: PLC0415
+    from exojax.engines import scenarios  # noqa: PLC0415
 
     rows = []
     for n in patients:
@@ -394,7 +398,7 @@ def _first_devices(count: int | None) -> list:
 def _engine_label(backend: str, devices=None) -> str:
     if backend == "mujoco":
         return f"cpu:{os.cpu_count()} threads"
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     name = tuning.device_name("mjx")
     return name if not devices or len(devices) < 2 else f"{len(devices)} x {name}"

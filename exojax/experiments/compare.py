@@ -6,8 +6,8 @@
 One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run
 K seeds each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms
 from the same particles, so each seed is a paired comparison. The 2K tunes are iterated
-together by `exojax.batched_runs`, one engine call per iteration scoring every run's particles
-(on a GPU K seeds cost about one), each ending exactly where `exojax.tuning.run` ends it alone
+together by `exojax.tuning.batched`, one engine call per iteration scoring every run's particles
+(on a GPU K seeds cost about one), each ending exactly where `exojax.tuning.single.run` ends it alone
 on the C engine. Every final gain set (and Z-N's)
 is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
 function `python -m exojax evaluate` runs, and only those numbers enter the report: the paper's
@@ -15,7 +15,7 @@ Table 3 (gains) and Table 5 (max and mean error, RMSE, R^2 per joint, plus ITAE,
 the ankle point's error in m) as mean +- sd over seeds (sd with ddof = 1; Z-N has one gain set).
 Beside them, each final set's stability margins in the tuned loop (those its result.json holds;
 Z-N's computed the same way), mean +- sd over seeds of each joint kind's worst, with the sets
-`exojax.margins.flags` flags and the gains at a bound of the search box, per method.
+`exojax.control.margins.flags` flags and the gains at a bound of the search box, per method.
 
 Writes into DIR: report.md, results.json, the figures (tracking.png, errors.png, torques.png,
 convergence.png, schedules.png; with --render filmstrip.png and gait.gif), zn.json, gains/ (one
@@ -45,8 +45,6 @@ import time
 
 import numpy as np
 
-from exojax import lifecycle
-from exojax.args import OneLineParser, positive_int
 from exojax.experiments.report import (
     LABELS,
     METHODS,
@@ -57,6 +55,8 @@ from exojax.experiments.report import (
     stats,
     summarize,
 )
+from exojax.runs import lifecycle
+from exojax.runs.args import OneLineParser, positive_int
 
 # What a comparison writes, and so what --force removes (the figures are rewritten every time).
 OUTPUTS = (
@@ -92,7 +92,7 @@ def _say(message: str) -> None:
 def _check_finished(config, path: pathlib.Path, name: str) -> None:
     """A tune finished earlier, to be read back: refused where it ran with another
     configuration."""
-    from exojax import run_dir  # noqa: PLC0415
+    from exojax.runs import run_dir  # noqa: PLC0415
 
     stored = json.loads((path / "config.json").read_text())
     # The engine aside: an `auto` comparison pins the engine it chose into each run.
@@ -104,7 +104,8 @@ def _check_finished(config, path: pathlib.Path, name: str) -> None:
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
     """The C engine's metrics for a gain set (its table form), written as `python -m exojax
     evaluate` does."""
-    from exojax import api, evaluation, gainset  # noqa: PLC0415
+    from exojax import api, evaluation  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
 
     metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
     evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
@@ -136,7 +137,7 @@ def compare(
             nothing past the tunes is done and {} is returned.
     """
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -183,7 +184,8 @@ def _zn_stage(config, task, out: pathlib.Path) -> tuple[dict, float]:
     """The Z-N result every run starts from and its seconds: zn.json's where the comparison has
     one (for the same model and [zn] settings, else refused), else computed and written."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import progress, zn  # noqa: PLC0415
+    from exojax import zn  # noqa: PLC0415
+    from exojax.runs import progress  # noqa: PLC0415
 
     tick = time.perf_counter()
     # What the Z-N stage depends on: the model (the subject, the built-in frame's masses or the
@@ -263,7 +265,8 @@ def _checks(config, task, result: dict, zn_result: dict) -> dict:
     """A tuned set's stability margins, their flags and its gains at the box's bounds: as
     result.json holds them (`tuning.finished_result` writes them), else, for a run finished
     before they were kept, computed as it would have."""
-    from exojax import gainset, tuning  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     gains = gainset.from_table(result["gains"])
     found = (
@@ -278,19 +281,16 @@ def _checks(config, task, result: dict, zn_result: dict) -> dict:
 
 
 def _tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_after) -> bool:
-    """The tunes `configs` ({name: config}) iterated together by `exojax.batched_runs`, one
+    """The tunes `configs` ({name: config}) iterated together by `exojax.tuning.batched`, one
     engine call per iteration, each ending where `tuning.run` ends it alone; their run
     directories runs/<name>/ written as `tuning.run` writes them. Checkpointed every iteration
     in batch/; False where `stop_after` ended them."""
-    from exojax import (  # noqa: PLC0415
-        batched_runs,
-        gainset,
-        margin_floor,
-        progress,
-        run_dir,
-        tuning,
-        zn,
-    )
+    from exojax import zn
+    from exojax.control import margin_floor
+    from exojax.core import gainset
+    from exojax.runs import progress, run_dir
+    from exojax.tuning import batched as batched_runs
+    from exojax.tuning import single as tuning
 
     choices = _prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
@@ -339,7 +339,7 @@ def _prepare_runs(out: pathlib.Path, configs: dict, zn_result: dict) -> dict:
     """Each run directory as `tuning.run` prepares it (config.json, run.json, zn.json), or on a
     resume checked with its refusals (another configuration, a changed input file, another
     engine); {name: the engine's Choice}."""
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     choices = {}
     for name, run_config in configs.items():
@@ -368,7 +368,9 @@ def _batch_directory(out: pathlib.Path, names: list[str]) -> lifecycle.RunDir:
 def _zn_entry(config, task, zn_result: dict) -> dict:
     """Z-N's run entry: its one gain set (per joint kind; with the sides tuned apart, those of
     both sides) and its stability margins in the tuned loop, as a tune's result holds them."""
-    from exojax import gainset, tuning, zn  # noqa: PLC0415
+    from exojax import zn  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     zn_gains = gainset.GainSet(zn.zn_array(zn_result))
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides))
@@ -383,7 +385,7 @@ def _verify_all(config, out: pathlib.Path, results_of: dict) -> tuple[dict, floa
     """Every run's gain set written to gains/ and re-simulated on the C engine into eval/, its
     metrics added to its run entry; ({method: [gains file]}, the largest relative gap between
     the ITAE while tuning and the re-simulation's)."""
-    from exojax import progress  # noqa: PLC0415
+    from exojax.runs import progress  # noqa: PLC0415
 
     gains_dir = out / "gains"
     gains_dir.mkdir(exist_ok=True)
@@ -413,7 +415,7 @@ def _verify_all(config, out: pathlib.Path, results_of: dict) -> tuple[dict, floa
 def _figures(out, results_of, histories, trace_name, median, seeds: int) -> None:
     """tracking.png, errors.png and torques.png (Z-N and the median seed's runs), convergence.png
     (the band over seeds) and schedules.png."""
-    from exojax import plots  # noqa: PLC0415
+    from exojax.runs import plots  # noqa: PLC0415
 
     traces = {LABELS[m]: _load_traces(out / "eval" / trace_name[m] / "traces.npz") for m in METHODS}
     caption = f"left leg; PSO and APSO of seed {median} (APSO's median seed)"
@@ -455,8 +457,8 @@ def _render(config, out: pathlib.Path, apso_name: str, median: int) -> dict:
 
 
 def _margin_floors() -> dict:
-    """The floors below which `exojax.margins.flags` flags a set, for the report's text."""
-    from exojax import margins  # noqa: PLC0415
+    """The floors below which `exojax.control.margins.flags` flags a set, for the report's text."""
+    from exojax.control import margins  # noqa: PLC0415
 
     return {
         "gain_margin_db": margins.MIN_GAIN_MARGIN_DB,
@@ -466,7 +468,7 @@ def _margin_floors() -> dict:
 
 def _provenance(command: str, config_path: str, out: pathlib.Path, backend: str) -> dict:
     """results.json's record of how, when and where the comparison ran."""
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     return {
         "command": command,

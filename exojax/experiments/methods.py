@@ -10,8 +10,8 @@ noise, torque-rate limit). On each, one Z-N stage seeds every run, and every swa
 N seeds (seeds 0 .. N - 1; seed s starts every method from the same key, so each seed is a
 paired comparison) at one budget: P particles x K iterations (CMA-ES: a population of P, one
 generation an iteration), every run also rolling its swarms' bests out together once an
-iteration. All runs of a problem are iterated together by `exojax.batched_runs`, one engine
-call per iteration, each ending where `exojax.tuning.run` would end it alone (on the C engine,
+iteration. All runs of a problem are iterated together by `exojax.tuning.batched`, one engine
+call per iteration, each ending where `exojax.tuning.single.run` would end it alone (on the C engine,
 to the bit), and checkpointed every iteration. --steps T sets the horizon in physics steps
 (2 ms on the paper's problem, 1 ms on the hardware one); 0 keeps the file's (the full 8 s).
 
@@ -33,9 +33,9 @@ import shlex
 import sys
 import time
 
-from exojax import lifecycle
-from exojax.args import OneLineParser, int_at_least, positive_int
 from exojax.experiments import methods_report as mr
+from exojax.runs import lifecycle
+from exojax.runs.args import OneLineParser, int_at_least, positive_int
 
 EXPERIMENTS = pathlib.Path(__file__).resolve().parents[2] / "experiments"
 PROBLEMS = {"paper": "paper.toml", "hardware": "hardware.toml"}
@@ -108,7 +108,8 @@ def check_resumable(out: pathlib.Path, configs: dict, seeds: list[int]) -> None:
 
 def _zn(task, config, folder: pathlib.Path) -> dict:
     """The problem's Z-N result: its zn.json's, else computed and written."""
-    from exojax import progress, zn  # noqa: PLC0415
+    from exojax import zn  # noqa: PLC0415
+    from exojax.runs import progress  # noqa: PLC0415
 
     path = folder / "zn.json"
     if path.exists():
@@ -121,7 +122,7 @@ def _zn(task, config, folder: pathlib.Path) -> dict:
 def _backend(config, task, folder: pathlib.Path, runs: int) -> str:
     """The engine of a problem's batch: settings.json's where it was begun, else chosen for one
     engine call of all its runs (`tuning.choose_backend`)."""
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     path = folder / "settings.json"
     if path.exists():
@@ -133,8 +134,12 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
     """One problem's runs (every method and seed, one batch) and their re-simulation; its
     study.json content, read back where it was finished earlier; None where `stop_after` ended
     the batch."""
-    from exojax import batched_runs, gainset, margin_floor, progress, zn  # noqa: PLC0415
     from exojax import config as cfg  # noqa: PLC0415
+    from exojax import zn  # noqa: PLC0415
+    from exojax.control import margin_floor  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
+    from exojax.runs import progress  # noqa: PLC0415
+    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
 
     folder = out / name
     folder.mkdir(parents=True, exist_ok=True)
@@ -215,7 +220,10 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
 def _entry(config, zn_result: dict, gains, total: float) -> dict:
     """A final set's record: its gains and total, the C engine's errors and margins, and the
     gains at a bound of the box."""
-    from exojax import evaluation, gainset, margins, tuning  # noqa: PLC0415
+    from exojax import evaluation  # noqa: PLC0415
+    from exojax.control import margins  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     metrics, _ = evaluation.simulate(config, gains, "mujoco")
     return {
@@ -234,7 +242,7 @@ def _entry(config, zn_result: dict, gains, total: float) -> dict:
 
 def study(configs: dict, seeds: list[int], out: pathlib.Path, command: str, stop_after=None):
     """Every problem in turn; methods.json's content, or {} where `stop_after` ended a batch."""
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     started = time.perf_counter()
     problems = {}
@@ -314,7 +322,7 @@ def _main(argv: list[str] | None, stop_after: int | None = None) -> int:
         for name in dict.fromkeys(args.problems)
     }
     if "cmaes" in mr.RUN_METHODS:
-        from exojax import cmaes  # noqa: PLC0415
+        from exojax.optim import cmaes  # noqa: PLC0415
 
         try:
             cmaes.require_evosax()

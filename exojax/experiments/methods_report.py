@@ -14,9 +14,9 @@ seed. From those, per method:
   rollouts (particles and the set rolled out together, every iteration), median over seeds;
   and how many runs came within 1 % of the problem's best final total (any method's), with
   their median evaluations;
-- the stability margins (`exojax.margins`): the worst gain margin (dB) and phase margin (deg)
+- the stability margins (`exojax.control.margins`): the worst gain margin (dB) and phase margin (deg)
   of each final set, their minimum and median over seeds, and how many sets were flagged;
-- the gains that ended at a bound of the search box (`exojax.search_space.at_bound`);
+- the gains that ended at a bound of the search box (`exojax.optim.search_space.at_bound`);
 - the mean absolute hip error (deg) of the final sets on the C engine, for the paper's claim
   that APSO's is 24 % below PSO's.
 """
@@ -205,14 +205,14 @@ def report_markdown(results: dict) -> str:
         f"method, {sizes['particles'] * sizes['iterations']} candidate rollouts per run plus the "
         "swarms' bests rolled out together once an iteration. CMA-ES's population is the "
         "particle count, one generation an iteration. All runs of a problem were iterated "
-        "together (`exojax.batched_runs`), one engine call per iteration.",
+        "together (`exojax.tuning.batched`), one engine call per iteration.",
         "",
         "Total ITAE: the final set's, re-scored on the evaluation noise stream. p: two-sided "
         "Wilcoxon signed-rank over the paired seeds against APSO (Z-N's one set paired with "
         "every seed). Evaluations to 1 %: rollouts until a run's best set rolled out together "
         "came within 1 % of its own last (median over seeds); within 1 % of best: runs whose "
         "final total came within 1 % of the problem's best. Margins: each final set's worst "
-        "gain and phase margin over its joints (`exojax.margins`), flagged below 6 dB or 30°. "
+        "gain and phase margin over its joints (`exojax.control.margins`), flagged below 6 dB or 30°. "
         "Hip error: mean |error| on the C engine over the run's horizon.",
         "",
     ]

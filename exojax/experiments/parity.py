@@ -18,9 +18,10 @@ import sys
 import numpy as np
 
 from exojax import config as cfg
-from exojax import lifecycle, rollout_mujoco
-from exojax.args import OneLineParser, check_output_file, int_at_least, positive_int
+from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench import impl_argument, option_argument, particle_gains, set_options
+from exojax.runs import lifecycle
+from exojax.runs.args import OneLineParser, check_output_file, int_at_least, positive_int
 
 
 def _main(argv) -> int:
@@ -36,7 +37,8 @@ def _main(argv) -> int:
     if args.out is not None:
         check_output_file(args.out)
 
-    from exojax import rollout_mjx, tuning  # noqa: PLC0415
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=args.steps))
     options = set_options(task.mj_model.opt, args.option)

@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-from exojax import lifecycle
+from exojax.runs import lifecycle
 
 DEFAULT_GL = "egl"
 GL_HINT = (
@@ -141,7 +141,7 @@ def render(
     import imageio.v3 as iio  # noqa: PLC0415
 
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import plots  # noqa: PLC0415
+    from exojax.runs import plots  # noqa: PLC0415
 
     task = cfg.build_task(config)
     with np.load(traces_path) as data:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from exojax import JOINT_KINDS  # the package alone: no MuJoCo before MUJOCO_GL is set
+from exojax.core.joints import JOINT_KINDS  # the package alone: no MuJoCo before MUJOCO_GL is set
 
 METHODS = ("zn", "pso", "apso")
 LABELS = {"zn": "Z-N", "pso": "PSO", "apso": "APSO"}
@@ -141,11 +141,11 @@ def margin_stats(values) -> dict:
 
 def margins_summary(methods: dict) -> dict:
     """Per method, over its final sets (one a seed; Z-N's one): each group's worst gain and
-    phase margin as `margin_stats`, how many sets were flagged (`exojax.margins.flags`: unstable,
+    phase margin as `margin_stats`, how many sets were flagged (`exojax.control.margins.flags`: unstable,
     or a margin below its floor) and how many had gains at a bound of the search box.
 
     Args:
-        methods: {method: [run entry]}, each with "margins" (`exojax.margins.margins`' dict),
+        methods: {method: [run entry]}, each with "margins" (`exojax.control.margins.margins`' dict),
             "margin_flags" (its lines) and, for the swarms, "at_bound" ([group, gain] pairs).
 
     Returns:
@@ -361,7 +361,7 @@ def _margins(results: dict) -> list[str]:
     out = _table_head("Stability margins", "margin", " | ".join(LABELS[m] for m in METHODS))
     out[3:3] = [
         "Each final set's loops linearised at poses of the gait cycle in the tuned loop "
-        "(`exojax.margins`): per row the worst over the poses and the row's joints, then mean "
+        "(`exojax.control.margins`): per row the worst over the poses and the row's joints, then mean "
         "± sd over seeds (Z-N is one set). ∞: no crossing limits that margin; an unstable "
         "loop's gain margin is its crossing nearest 0 dB, signed. A set is flagged where a "
         f"loop is unstable, or a margin is below {gm_floor:g} dB or {pm_floor:g}°.",

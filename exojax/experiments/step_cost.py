@@ -20,9 +20,9 @@ import re
 import sys
 
 from exojax import config as cfg
-from exojax import lifecycle
-from exojax.args import OneLineParser, check_output_file, positive_int
 from exojax.experiments.bench import impl_argument
+from exojax.runs import lifecycle
+from exojax.runs.args import OneLineParser, check_output_file, positive_int
 
 # Instructions that only rename or bundle buffers: no kernel runs for them.
 FREE = {"parameter", "constant", "bitcast", "tuple", "get-tuple-element"}
@@ -119,7 +119,7 @@ def traced_step(task, impl: str = "jax"):
     compiled HLO module)."""
     import jax  # noqa: PLC0415
 
-    from exojax import rollout_mjx  # noqa: PLC0415
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
 
     device = rollout_mjx.put(task, impl, batch=1)
 
@@ -135,7 +135,7 @@ def compiled_rollout(task, impl: str, batch: int) -> str:
     """The text of the compiled HLO module of `batch` rollouts, as the tune evaluates them."""
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from exojax import rollout_mjx  # noqa: PLC0415
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
 
     device = rollout_mjx.put(task, impl, batch=batch)
     gains = jnp.ones((batch, 3, 3), jnp.float32)  # only shapes matter to the compile
@@ -153,7 +153,7 @@ def _main(argv) -> int:
     if args.out is not None:
         check_output_file(args.out)
 
-    from exojax import tuning  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
     jaxpr, compiled = traced_step(task, args.impl)

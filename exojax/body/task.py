@@ -1,0 +1,149 @@
+"""What a rollout needs, prepared once on the host: the model, its addresses, the reference and
+the initial state. Both backends take a `Task` and obey one contract:
+
+    evaluate(task, gains (P, K, 3)) -> ITAE (P, K), +inf for a diverged particle
+    traces(task, gains (K, 3)) -> t, qref, q, ctrl, tau, ... for one gain set
+
+K is 3 (a gain set per joint kind, shared by both legs, ITAE summed over the legs) or 6 (one per
+joint, `exojax.JOINT_NAMES` order).
+
+Sample k is taken at t_k = k dt, before physics step k; the command at the motor over that step
+is the one the loop (`exojax.core.loop`) holds there: with the loop's defaults, the command
+computed from sample k itself. ITAE integrates the T samples of the TRUE angle by the
+trapezoidal rule; the effort, the integral of (u / u_max)^2 dt per joint, sums the held command
+over the steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from exojax.body import gait_file, model, trajectory
+from exojax.core import loop as control_loop
+from exojax.core import metrics
+
+OBJECTIVES = ("itae", "itae+effort")
+EFFORT_WEIGHT = 0.1  # rad s^2 per s of effort, see ControlConfig (README: its scale)
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlConfig:
+    derivative_tau: float = 0.005  # s, derivative filter time constant (assumption)
+    max_error: float = metrics.DIVERGED_ERROR  # rad: beyond it a rollout has diverged
+    # What a swarm minimises per joint: "itae", or "itae+effort", ITAE plus effort_weight times
+    # the effort, the integral of (u / u_max)^2 dt. A joint held at its torque limit over the
+    # paper's 8 s horizon has an effort of 8 s; effort_weight in rad s^2 per s of effort.
+    objective: str = "itae"
+    effort_weight: float = EFFORT_WEIGHT
+    # A floor under the tuned set's stability margins (exojax.margin_floor): a joint kind whose
+    # loops fall below it has its fitness multiplied by a factor growing with the shortfall.
+    # 0 switches a floor off; 6 dB and 30 deg are the usual design floors (exojax.margins).
+    min_gain_margin_db: float = 0.0
+    min_phase_margin_deg: float = 0.0
+
+    @property
+    def weight_of_effort(self) -> float:
+        """The effort's weight in the score: effort_weight where the objective counts it, else 0."""
+        return self.effort_weight if self.objective == "itae+effort" else 0.0
+
+
+def default_control_config() -> ControlConfig:
+    return ControlConfig()
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Task:
+    mj_model: mujoco.MjModel
+    adr: model.Addresses
+    qref: np.ndarray  # (T, 6) rad
+    qpos0: np.ndarray  # (nq,)
+    qvel0: np.ndarray  # (nv,)
+    control: ControlConfig
+    loop: control_loop.LoopConfig = control_loop.LoopConfig()
+
+    @property
+    def dt(self) -> float:
+        """s, the physics step."""
+        return float(self.mj_model.opt.timestep)
+
+    @property
+    def control_dt(self) -> float:
+        """s, the controller's period: loop.control_every physics steps."""
+        return self.loop.control_every * self.dt
+
+    @property
+    def control_updates(self) -> int:
+        """The controller's updates over the horizon (update n at physics step n control_every)."""
+        return control_loop.control_updates(self.steps, self.loop.control_every)
+
+    def noise(self, stream: int = control_loop.EVALUATION_STREAM) -> np.ndarray:
+        """The measurement noise (control_updates, 6) rad of `stream`; (0, 6) without noise."""
+        return control_loop.noise_table(self.loop, self.control_updates, stream)
+
+    @property
+    def steps(self) -> int:
+        return len(self.qref)
+
+    @property
+    def times(self) -> np.ndarray:
+        return np.arange(self.steps) * self.dt
+
+
+def make_task(
+    mj_model: mujoco.MjModel,
+    gait: trajectory.GaitConfig | None = None,
+    control: ControlConfig | None = None,
+    steps: int | None = None,
+    cycle: trajectory.GaitCycle | None = None,
+    loop: control_loop.LoopConfig | None = None,
+) -> Task:
+    """Prepare a tracking task on `mj_model` (its six joints follow the gait reference).
+
+    Args:
+        loop: the loop around the law (`exojax.core.loop`); its timestep, where set, is the
+            physics step of a copy of `mj_model` (the model given is left as it is).
+        cycle: the walking cycle; None reads the one `gait` names (its file, or the built-in
+            normative cycle). Either way it is checked against the model's joint ranges.
+
+    Raises:
+        gait_file.GaitError: a gait file that cannot be read, or a cycle outside the ranges.
+        ModelError: at the reference's first pose a foot starts inside the floor (a model
+            without the built-in support starts where its file puts it, so nothing lifts it).
+    """
+    gait = gait or trajectory.default_gait_config()
+    loop = loop or control_loop.default_loop_config()
+    if loop.timestep and loop.timestep != mj_model.opt.timestep:
+        mj_model = copy.copy(mj_model)
+        mj_model.opt.timestep = loop.timestep
+    adr = model.addresses(mj_model)
+    # A joint without limits has range (0, 0) in MuJoCo: it bounds nothing.
+    limited = mj_model.jnt_limited[adr.joint].astype(bool)[:, None]
+    ranges = np.where(limited, mj_model.jnt_range[adr.joint], [-np.inf, np.inf])
+    if cycle is None:
+        cycle = gait_file.cycle_for(gait, ranges)
+    else:
+        gait_file.check_ranges(cycle, ranges, "the gait cycle")
+    qref = trajectory.reference_table(gait, cycle, mj_model.opt.timestep, steps)
+    qpos0, qvel0 = model.initial_state(mj_model, qref[0])
+    _check_clear_of_floor(mj_model, adr, qpos0)
+    control = control or default_control_config()
+    return Task(mj_model, adr, qref, qpos0, qvel0, control, loop)
+
+
+def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: model.Addresses, qpos0) -> None:
+    if not len(adr.floor_pairs):
+        return
+    mj_data = mujoco.MjData(mj_model)
+    mj_data.qpos[:] = qpos0
+    mujoco.mj_kinematics(mj_model, mj_data)
+    dist, geom = model.floor_clearance(mj_model, mj_data, adr)
+    if dist < 0:
+        name = model.name_of(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom)
+        raise model.ModelError(
+            f"at the gait's first pose geom {name!r} starts {-dist * 1e3:.1f} mm inside the "
+            "floor: place the model higher in its file"
+        )

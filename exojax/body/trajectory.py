@@ -1,0 +1,107 @@
+"""Reference gait for the six joints: one walking cycle, interpolated and time-scaled.
+
+A cycle is a table of sagittal joint angles at phases of the gait cycle (0 = left heel strike,
+1 = the next one): the built-in normative cycle (`exojax/models/normative_gait.csv`, normal
+walking from published data; its source is in `models/README.md`) or a user's own file
+(`exojax.body.gait_file`). Between the tabulated phases the angles follow a periodic cubic spline
+(`scipy.interpolate.CubicSpline(bc_type="periodic")`), so value, slope and curvature are
+continuous, across the cycle's end too. The cycle is time-scaled to `GaitConfig.period`. The
+right leg is the left half a cycle behind unless the cycle gives its own angles.
+
+This module is pure: it takes arrays, never reads files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+
+@dataclasses.dataclass(frozen=True)
+class GaitConfig:
+    """Which walking cycle, how fast, and the horizon."""
+
+    period: float = 2.0  # s per cycle: slow gait on parallel bars
+    cycles: float = 4.0  # horizon = cycles * period
+    file: str = ""  # a gait CSV (exojax.gait_file); "" = the built-in normative cycle
+
+    @property
+    def duration(self) -> float:
+        return self.period * self.cycles
+
+
+def default_gait_config() -> GaitConfig:
+    return GaitConfig()
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class GaitCycle:
+    """One walking cycle, tabulated.
+
+    Attributes:
+        phase: (N,) increasing, within [0, 1); 0 is the left heel strike.
+        left: (N, 3) rad, hip knee ankle of the left leg at those phases (flexion and
+            dorsiflexion positive).
+        right: (N, 3) rad, the right leg at the same instants; None: the left leg's angles half
+            a cycle later (a symmetric gait).
+    """
+
+    phase: np.ndarray
+    left: np.ndarray
+    right: np.ndarray | None = None
+
+    @property
+    def symmetric(self) -> bool:
+        """Whether the right leg plays the left's angles half a cycle later (no right columns)."""
+        return self.right is None
+
+
+def _periodic_spline(phase: np.ndarray, values: np.ndarray) -> CubicSpline:
+    """The periodic cubic spline through (phase, values) over one cycle of length 1."""
+    knots = np.append(phase, phase[0] + 1.0)
+    closed = np.concatenate([values, values[:1]], axis=0)
+    return CubicSpline(knots, closed, axis=0, bc_type="periodic")
+
+
+def cycle_angles(phase: np.ndarray, cycle: GaitCycle) -> np.ndarray:
+    """Both legs' angles (rad) at gait phases: (len(phase), 6), hip_l knee_l ankle_l hip_r ...
+
+    Args:
+        phase: (T,) phases of the cycle, any real values (taken modulo 1).
+        cycle: the tabulated cycle.
+    """
+    phase = np.asarray(phase, dtype=float)
+    start = cycle.phase[0]
+
+    def wrap(p):
+        # Into the spline's own interval [start, start + 1).
+        return start + np.mod(p - start, 1.0)
+
+    if cycle.right is None:
+        leg = _periodic_spline(cycle.phase, cycle.left)
+        return np.concatenate([leg(wrap(phase)), leg(wrap(phase - 0.5))], axis=-1)
+    both = _periodic_spline(cycle.phase, np.concatenate([cycle.left, cycle.right], axis=-1))
+    return both(wrap(phase))
+
+
+def reference(t: np.ndarray, cycle: GaitCycle, period: float) -> np.ndarray:
+    """Joint references (rad) at times t (s): (len(t), 6), in `exojax.JOINT_NAMES` order.
+
+    The left leg strikes the heel at t = 0, and the cycle repeats every `period` seconds.
+    """
+    return cycle_angles(np.asarray(t, dtype=float) / period, cycle)
+
+
+def horizon_steps(gait: GaitConfig, dt: float) -> int:
+    return int(math.floor(gait.duration / dt + 0.5))
+
+
+def reference_table(
+    gait: GaitConfig, cycle: GaitCycle, dt: float, steps: int | None = None
+) -> np.ndarray:
+    """The reference sampled at every control step t_k = k dt: (steps, 6) rad."""
+    steps = horizon_steps(gait, dt) if steps is None else steps
+    return reference(np.arange(steps) * dt, cycle, gait.period)

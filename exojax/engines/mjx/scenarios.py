@@ -1,0 +1,338 @@
+"""The scenario batch on MJX: one stacked `Device`, one program, every local device.
+
+Stacking. Each scenario's task is put on the device as today (`rollout_mjx.put`, from its own
+compiled `MjModel`); the S pytrees are then compared leaf by leaf, and only the leaves that
+differ are stacked along a leading scenario axis (`in_axes` 0), the others kept once
+(`in_axes` None). Identical tasks therefore stack nothing and cost what one task does. The
+constants MuJoCo derives from masses and geometry at compile time (`body_subtreemass`,
+`body_invweight0`, `dof_invweight0`, `actuator_acc0`, `stat.meaninertia`, ...) are each
+scenario's own: they come from that subject's compiled model, computed on the host by
+`mj_setConst` when it was compiled, never rescaled on the device.
+
+The program is `jit(vmap(vmap(rollout)))` of `rollout_mjx.make_rollout`'s rollout, the same law
+and ITAE as a single task. Which vmap is outer depends on the implementation:
+- "jax": scenarios outer, particles inner, gains (S, P, K, 3): a model leaf is batched over
+  scenarios only, so XLA may do model-only arithmetic once per scenario rather than once per
+  simulation;
+- "warp": particles outer, scenarios inner, gains (P, S, K, 3). MJX's warp step flattens nested
+  batch dimensions of Data into worlds, outer major, and reads a batched model field as
+  `field[world % n]` (`mujoco/mjx/warp/ffi.py`, `marshal_custom_vmap`): with the scenario axis
+  innermost, world p S + s reads scenario s's row. Read from MJX's code; warp-lang was not
+  installed where this was written, and the warp parity test in tests/test_scenarios.py runs
+  where it is.
+Either way the caller sees (S, P, K, 3) -> (S, P, K).
+
+Several devices: the (scenario, particle) batch is split over all of them
+(`exojax.engines.mjx.sharding`), along the axis that needs less padding.
+
+Noise. The device's `noise` leaf is the loop's measurement noise (`rollout_mjx.Device`); a call
+for another stream (a tuning iteration's, `control_loop.tuning_stream`) replaces that leaf alone
+with the scenarios' tables of that stream, of the same shape and placement, so the compiled
+program is reused (`with_noise`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from exojax.engines.mjx import rollout as rollout_mjx
+from exojax.engines.mjx import sharding
+from exojax.engines.scenarios import noise_tables
+
+
+class Stacked(NamedTuple):
+    """S scenarios' device arrays as one `Device`, and which of its leaves carry a scenario axis."""
+
+    device: rollout_mjx.Device  # leaves that differ across scenarios are (S, ...)
+    axes: rollout_mjx.Device  # the same tree: 0 for a stacked leaf, None for a shared one
+    count: int  # S
+
+
+def _same(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    return bool(np.array_equal(a, b, equal_nan=np.issubdtype(a.dtype, np.inexact)))
+
+
+# Static (NumPy) model fields may differ across scenarios only where the rollout never reads
+# them: a static field is part of the program, not an argument, and cannot be stacked. MJX
+# reads geom_rbound_hfield only to size height-field collisions.
+_UNREAD_STATIC = {("_impl", "geom_rbound_hfield"): "height fields"}
+
+
+def _static_differences(a, b, path=()) -> list[tuple[str, ...]]:
+    """Paths of the non-array (static) fields in which two MJX dataclasses differ."""
+    if dataclasses.is_dataclass(a):
+        return [
+            d
+            for f in dataclasses.fields(a)
+            for d in _static_differences(getattr(a, f.name), getattr(b, f.name), (*path, f.name))
+        ]
+    if isinstance(a, jax.Array):
+        return []
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return [] if _same(a, b) else [path]
+    if isinstance(a, (tuple, list)) and any(isinstance(x, np.ndarray) for x in a):
+        same = len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+        return [] if same else [path]
+    return [] if a == b else [path]
+
+
+def _replaced(obj, path: tuple[str, ...], value):
+    if len(path) == 1:
+        return obj.replace(**{path[0]: value})
+    return obj.replace(**{path[0]: _replaced(getattr(obj, path[0]), path[1:], value)})
+
+
+def _align_static(devices: list, mj_models) -> list:
+    """Devices whose unread static fields are scenario 0's (`_UNREAD_STATIC`).
+
+    Raises:
+        ValueError: a static field differs that the rollout reads.
+    """
+    first = devices[0].mjx_model
+    aligned = [devices[0]]
+    for i, (device, mj_model) in enumerate(zip(devices[1:], mj_models[1:], strict=True), 1):
+        mjx_model = device.mjx_model
+        hfield = (mj_model.geom_type == mujoco.mjtGeom.mjGEOM_HFIELD).any()
+        for path in _static_differences(first, mjx_model):
+            if path not in _UNREAD_STATIC or hfield:
+                raise ValueError(
+                    f"scenario {i}'s MJX model differs from scenario 0's in the static field "
+                    f"{'.'.join(path)}, which one program cannot vary"
+                )
+            mjx_model = _replaced(mjx_model, path, _get(first, path))
+        aligned.append(device._replace(mjx_model=mjx_model))
+    return aligned
+
+
+def _get(obj, path: tuple[str, ...]):
+    for name in path:
+        obj = getattr(obj, name)
+    return obj
+
+
+def stack_devices(devices, mj_models=None) -> Stacked:
+    """One `Device` of S: leaves equal in all S kept once, the others stacked along axis 0.
+
+    Args:
+        devices: S `rollout_mjx.Device`s of tasks of one structure.
+        mj_models: their compiled models, where static fields that the rollout never reads
+            may differ (`_UNREAD_STATIC`); None: none may.
+
+    Raises:
+        ValueError: devices of different tree structure or leaf shapes (tasks of another
+            structure, which `scenarios.stack` refuses first), or a static field that differs.
+    """
+    devices = list(devices)
+    if mj_models is not None:
+        devices = _align_static(devices, list(mj_models))
+    leaves, treedefs = zip(*(jax.tree_util.tree_flatten(d) for d in devices), strict=True)
+    if any(t != treedefs[0] for t in treedefs[1:]):
+        raise ValueError("scenarios' device trees differ in structure")
+    host = jax.device_get(list(leaves))  # one transfer, for the comparison
+    stacked, axes = [], []
+    for i, first in enumerate(leaves[0]):
+        column = [h[i] for h in host]
+        if all(_same(column[0], c) for c in column[1:]):
+            stacked.append(first)
+            axes.append(None)
+            continue
+        if any(np.shape(c) != np.shape(column[0]) for c in column):
+            raise ValueError(f"scenarios' leaf {i} differs in shape: {np.shape(column[0])}")
+        stacked.append(jnp.asarray(np.stack(column)))
+        axes.append(0)
+    unflatten = functools.partial(jax.tree_util.tree_unflatten, treedefs[0])
+    return Stacked(unflatten(stacked), unflatten(axes), len(devices))
+
+
+def stacked_leaves(stacked: Stacked) -> list[str]:
+    """Paths of the leaves that carry a scenario axis, e.g. '.mjx_model.body_mass'."""
+    flat = jax.tree_util.tree_flatten_with_path(stacked.axes, is_leaf=lambda x: x is None)[0]
+    return [jax.tree_util.keystr(path) for path, axis in flat if axis == 0]
+
+
+def put(scenarios, impl: str = "jax", worlds: int | None = None) -> Stacked:
+    """The scenarios on the default device, stacked (`stack_devices`).
+
+    `worlds` is the simulations of one call (scenarios x particles, padding included), which
+    the warp implementation sizes its contact buffer for.
+    """
+    tasks = scenarios.tasks
+    once = {id(t): rollout_mjx.put(t, impl, worlds) for t in tasks}  # a task repeated: one put
+    return stack_devices([once[id(t)] for t in tasks], [t.mj_model for t in tasks])
+
+
+def pad_scenarios(stacked: Stacked, count: int) -> Stacked:
+    """`stacked` grown to `count` scenarios with copies of scenario 0 (for an even split)."""
+    device = jax.tree_util.tree_map(
+        lambda x, axis: x if axis is None else sharding.pad(x, 0, count),
+        stacked.device,
+        stacked.axes,
+    )
+    return Stacked(device, stacked.axes, max(count, stacked.count))
+
+
+def with_noise(stacked: Stacked, tables) -> Stacked:
+    """`stacked` with every scenario's noise table replaced by `tables` (S of them, each shaped
+    as the task's own, `Task.noise(stream)`): one table where the leaf is shared, else stacked.
+
+    Raises:
+        ValueError: S tables that differ where the leaf is shared (scenarios whose loops
+            differ, which `scenarios.stack` refuses first), or of another shape.
+    """
+    tables = [np.asarray(t) for t in tables]
+    if len(tables) != stacked.count:
+        raise ValueError(f"{stacked.count} noise tables expected, got {len(tables)}")
+    old = stacked.device.noise
+    if stacked.axes.noise is None:
+        if any(not np.array_equal(tables[0], t) for t in tables[1:]):
+            raise ValueError("scenarios that share one noise table were given different ones")
+        leaf = tables[0]
+    else:
+        leaf = np.stack(tables)
+    if leaf.shape != old.shape:
+        raise ValueError(f"noise must be {old.shape}, got {leaf.shape}")
+    device = stacked.device._replace(noise=jnp.asarray(leaf, old.dtype))
+    return stacked._replace(device=device)
+
+
+def scenario_inner(impl: str) -> bool:
+    """Whether the scenario axis is the inner vmap (warp's world indexing needs it)."""
+    return impl == "warp"
+
+
+def make_program(task, axes: rollout_mjx.Device, impl: str = "jax", **rollout_options):
+    """`program(device, gains) -> ITAE`, not jitted: gains (S, P, K, 3) -> (S, P, K) for
+    "jax", (P, S, K, 3) -> (P, S, K) for "warp" (`scenario_inner`). `task` is any one of the
+    scenarios (they share what the rollout closes over: addresses, step, control)."""
+    rollout = rollout_mjx.make_rollout(task, **rollout_options)
+    if scenario_inner(impl):
+        return jax.vmap(jax.vmap(rollout, in_axes=(axes, 0)), in_axes=(None, 0))
+    return jax.vmap(jax.vmap(rollout, in_axes=(None, 0)), in_axes=(axes, 0))
+
+
+def split_program(program, stacked: Stacked, mesh, split_axis: int, inner: bool):
+    """(jitted program, device arrays) that roll each device's share of the batch out alone.
+
+    The program runs under `jax.shard_map`: every device sees its block of the gains (split
+    along `split_axis`) and, where the scenarios are the axis split, its block of every stacked
+    model leaf; the shared leaves are whole on every device. Each device's vmapped loops (the
+    physics step's solver iterates until every simulation in the batch has converged) then
+    test their own simulations only: under jit's automatic partitioning the same program
+    compiles those loop conditions into an all-reduce over the devices at every solver trip,
+    which makes every device wait for the slowest each step (`sharding.collectives` counts).
+    """
+    scenario_axis = 1 if inner else 0
+    model_axis = 0 if split_axis == scenario_axis else None  # the stacked leaves' own axis 0
+    specs = jax.tree_util.tree_map(
+        lambda x, axis: sharding.spec(np.ndim(x), None if axis is None else model_axis),
+        stacked.device,
+        stacked.axes,
+    )
+    device = jax.tree_util.tree_map(
+        lambda x, s: jax.device_put(x, jax.sharding.NamedSharding(mesh, s)), stacked.device, specs
+    )
+    split = jax.shard_map(
+        program,
+        mesh=mesh,
+        in_specs=(specs, sharding.spec(4, split_axis)),
+        out_specs=sharding.spec(3, split_axis),
+        # MJX's conditionals mix per-device and shared values in ways the replication check
+        # refuses; the program holds no collective for it to guard.
+        check_vma=False,
+    )
+    return jax.jit(split), device
+
+
+def make_evaluator(
+    scenarios, impl: str = "jax", batch: int | None = None, devices=None, **rollout_options
+):
+    """`score(gains (S, P, K, 3), stream=None) -> ITAE (S, P, K)` (NumPy) in one program over
+    all scenarios; `stream` is the measurement noise's (`Task.noise`), None the evaluation one.
+
+    Args:
+        scenarios: `exojax.engines.scenarios.Scenarios`.
+        impl: MJX's implementation, "jax" or "warp".
+        batch: particles per scenario of a call (P); the warp implementation needs it.
+        devices: JAX devices to split the batch over; None takes all of them.
+        rollout_options: `unroll`, `precision` for `rollout_mjx.make_rollout`.
+
+    Raises:
+        ValueError: warp without `batch`; gains not (S, P, K, 3) (at the call).
+    """
+    sharding.initialize_distributed()
+    if impl == "warp" and batch is None:
+        raise ValueError("the warp implementation needs the batch size")
+    mesh = sharding.batch_mesh(devices)
+    count = mesh.size if mesh is not None else 1
+    n = len(scenarios)
+    inner = scenario_inner(impl)
+    worlds = None
+    if batch is not None:  # every split the plan can choose fits the buffers
+        worlds = max(sharding.padded(n, count) * batch, n * sharding.padded(batch, count))
+    base = put(scenarios, impl, worlds)
+    program = make_program(scenarios.tasks[0], base.axes, impl, **rollout_options)
+    compiled: dict = {}
+
+    def placed(scenario_count: int, split_axis: int | None, stream: int | None):
+        """(jitted program, device arrays) for a padded scenario count and split, cached; the
+        arrays carry `stream`'s noise (None: the evaluation stream's, the base's own)."""
+        key = (scenario_count, split_axis)
+        if key not in compiled:
+            stacked = pad_scenarios(base, scenario_count)
+            if mesh is None:
+                compiled[key] = jax.jit(program), stacked.device
+            else:
+                compiled[key] = split_program(program, stacked, mesh, split_axis, inner)
+        fn, device = compiled[key]
+        if stream is not None:
+            noisy = with_noise(base, noise_tables(scenarios, stream))
+            noise = pad_scenarios(noisy, scenario_count).device.noise
+            if mesh is not None:  # placed as the leaf it replaces, so jit reuses its program
+                noise = jax.device_put(noise, device.noise.sharding)
+            device = device._replace(noise=noise)
+        return fn, device
+
+    def call(gains, stream):
+        """(jitted program, device arrays, gains placed on the devices) for one call; the
+        gains in the program's layout (scenario innermost for warp), padded where split."""
+        gains = np.asarray(gains, dtype=np.float32)
+        if gains.ndim != 4 or gains.shape[0] != n or gains.shape[-1] != 3:
+            raise ValueError(f"gains must be ({n}, P, K, 3), got {gains.shape}")
+        if inner:
+            gains = gains.swapaxes(0, 1)  # (P, S, K, 3)
+        if mesh is None:
+            fn, device = placed(n, None, stream)
+            return fn, device, jnp.asarray(gains)
+        split_axis, length = sharding.plan(gains.shape[:2], count)
+        gains = sharding.pad(gains, split_axis, length)
+        scenario_axis = 1 if inner else 0
+        scenario_count = length if split_axis == scenario_axis else n
+        fn, device = placed(scenario_count, split_axis, stream)
+        return fn, device, jax.device_put(gains, sharding.split(mesh, 4, split_axis))
+
+    def score(gains, stream=None):
+        p = np.shape(gains)[1]
+        fn, device, placed_gains = call(gains, stream)
+        out = sharding.to_host(fn(device, placed_gains)).astype(float)
+        if inner:
+            out = out.swapaxes(0, 1)
+        return out[:n, :p]
+
+    def collectives(gains, stream=None) -> dict:
+        """The cross-device operations XLA compiled into the call that scores `gains`
+        (`sharding.collectives`); every count 0 where each device rolls out its share alone."""
+        fn, device, placed_gains = call(gains, stream)
+        return sharding.collectives(fn.lower(device, placed_gains).compile().as_text())
+
+    score.collectives = collectives
+    return score

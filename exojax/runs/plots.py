@@ -1,0 +1,260 @@
+"""Figures, drawn headless (matplotlib's Agg backend) and imported only where a figure is made."""
+
+from __future__ import annotations
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def convergence(history: dict, path: pathlib.Path) -> None:
+    """Best ITAE per iteration for each swarm, on a log scale."""
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
+    for name, values in history["best"].items():
+        ax.plot(range(1, len(values) + 1), values, label=name)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("best ITAE (rad s²)")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(title="swarm")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# The comparison's figures (exojax.experiments.compare). One colour and dash per method, kept
+# in every figure so a reader matches lines across them at a glance.
+METHOD_STYLE = {
+    "Z-N": {"color": "tab:orange", "linestyle": "--"},
+    "PSO": {"color": "tab:blue", "linestyle": "-."},
+    "APSO": {"color": "tab:green", "linestyle": "-"},
+}
+REFERENCE_STYLE = {"color": "black", "linestyle": ":", "linewidth": 1.6}
+JOINT_LABELS = ("hip", "knee", "ankle")
+
+
+def _style(label: str) -> dict:
+    return METHOD_STYLE.get(label, {})
+
+
+def _legend_below(fig, ax) -> None:
+    """One legend for all panels, under them: above them it collides with the suptitle."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), frameon=False)
+
+
+def joint_traces(traces: dict, path: pathlib.Path, quantity: str, title: str = "") -> None:
+    """One panel per joint kind (left leg) over time, one line per method.
+
+    Args:
+        traces: {method label: {"t" (T,) s, "qref" "q" (T, 6) rad, "tau" (T, 6) N m}}.
+        path: the PNG to write.
+        quantity: "tracking" (q against the reference, deg), "error" (q_ref - q, deg) or
+            "torque" (actuator torque, N m).
+        title: the figure's title.
+    """
+    import numpy as np  # noqa: PLC0415
+
+    ylabel = {"tracking": "angle (°)", "error": "error q_ref − q (°)", "torque": "torque (N·m)"}
+    fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.0), sharex=True, layout="constrained")
+    for j, (ax, kind) in enumerate(zip(axes, JOINT_LABELS, strict=True)):
+        if quantity == "tracking":
+            first = next(iter(traces.values()))
+            ax.plot(
+                first["t"], np.degrees(first["qref"][:, j]), label="reference", **REFERENCE_STYLE
+            )
+        for label, tr in traces.items():
+            if quantity == "tracking":
+                y = np.degrees(tr["q"][:, j])
+            elif quantity == "error":
+                y = np.degrees(tr["qref"][:, j] - tr["q"][:, j])
+            else:
+                y = tr["tau"][:, j]
+            ax.plot(tr["t"], y, label=label, linewidth=1.1, **_style(label))
+        if quantity != "tracking":
+            ax.axhline(0.0, color="0.6", linewidth=0.6)
+        ax.set_ylabel(f"{kind} {ylabel[quantity]}")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    _legend_below(fig, axes[0])
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def convergence_band(histories: dict, path: pathlib.Path, title: str = "") -> None:
+    """Best ITAE per iteration per joint kind: the mean over seeds and the min-max band.
+
+    Args:
+        histories: {method label: [history.json content per seed]}, each with
+            `best: {"hip": [K], "knee": [K], "ankle": [K]}`.
+        path: the PNG to write.
+        title: the figure's title.
+    """
+    import numpy as np  # noqa: PLC0415
+
+    # One panel per swarm: the joint kinds, or the single "total" of joint mode.
+    kinds = list(next(iter(histories.values()))[0]["best"])
+    fig, axes = plt.subplots(
+        1, len(kinds), figsize=(3.7 * len(kinds), 3.8), layout="constrained", squeeze=False
+    )
+    axes = axes[0]
+    for ax, kind in zip(axes, kinds, strict=True):
+        for label, runs in histories.items():
+            best = np.array([h["best"][kind] for h in runs], dtype=float)  # (seeds, K)
+            k = np.arange(1, best.shape[1] + 1)
+            style = _style(label)
+            ax.plot(
+                k,
+                best.mean(axis=0),
+                label=f"{label} (mean of {len(runs)})",
+                color=style.get("color"),
+                linestyle=style.get("linestyle"),
+            )
+            ax.fill_between(
+                k,
+                best.min(axis=0),
+                best.max(axis=0),
+                color=style.get("color"),
+                alpha=0.2,
+                linewidth=0,
+                label=f"{label} min–max",
+            )
+        ax.set_yscale("log")
+        # Plain numbers: the span is within a decade, where 10^x labels read badly.
+        plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")
+        ax.yaxis.set_major_formatter(plain)
+        ax.yaxis.set_minor_formatter(plain)
+        ax.set_title(kind)
+        ax.set_xlabel("iteration")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("best ITAE (rad·s²)")
+    _legend_below(fig, axes[0])
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def schedules(histories: dict, path: pathlib.Path) -> None:
+    """The inertia w and the coefficients c1, c2 per iteration, one panel each.
+
+    Args:
+        histories: {method label: one history.json content (with "w", "c1", "c2" lists)}.
+        path: the PNG to write.
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(10.0, 3.2), sharex=True, layout="constrained")
+    names = {"w": "inertia w", "c1": "cognitive c1", "c2": "social c2"}
+    for ax, (key, name) in zip(axes, names.items(), strict=True):
+        for label, history in histories.items():
+            values = history[key]
+            ax.plot(range(1, len(values) + 1), values, label=label, linewidth=1.6, **_style(label))
+        ax.set_title(name)
+        ax.set_xlabel("iteration")
+        ax.set_ylim(bottom=-0.1, top=max(max(h[key]) for h in histories.values()) * 1.15 + 0.1)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("value (dimensionless)")
+    _legend_below(fig, axes[0])
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def filmstrip(frames: list, labels: list, path: pathlib.Path, title: str = "") -> None:
+    """Rendered frames side by side, each titled (with its time, say).
+
+    Args:
+        frames: RGB images (H, W, 3), all the same size.
+        labels: one title per frame.
+        path: the PNG to write.
+        title: the figure's title.
+    """
+    n = len(frames)
+    height, width = frames[0].shape[:2]
+    scale = 2.2 / height  # inches per pixel: frames 2.2 in tall
+    fig, axes = plt.subplots(
+        1, n, figsize=(n * width * scale, height * scale + 0.8), layout="constrained"
+    )
+    for ax, frame, label in zip(axes, frames, labels, strict=True):
+        ax.imshow(frame)
+        ax.set_title(label, fontsize="small")
+        ax.set_axis_off()
+    if title:
+        fig.suptitle(title, fontsize="medium")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def cohort_gains(result: dict, schedule: dict, path: pathlib.Path) -> None:
+    """Each patient's own tuned gains against height and mass (filled: training, hollow: held
+    out), with the schedule drawn through them: its prediction along each axis, the other
+    values at the training patients' means."""
+    import numpy as np  # noqa: PLC0415
+
+    from exojax.cohort import schedule as cohort_schedule  # noqa: PLC0415
+
+    patients = {p["id"]: p for p in result["patients"]}
+    tuned = {pid: e["gains"] for pid, e in result["per_patient"].items() if pid != "default"}
+    groups, gains = schedule["groups"], schedule["gains"]
+    train = [p for p in result["patients"] if p["split"] == "train"]
+    means = {k: float(np.mean([p[k] for p in train])) for k in ("height", "mass", "period")}
+    fig, axes = plt.subplots(len(gains), 2, figsize=(8.0, 7.5), layout="constrained", squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for col, axis in enumerate(("height", "mass")):
+        lo, hi = schedule["fit_range"][axis]
+        span = np.linspace(lo, hi, 50)
+        values = {**means, axis: span}
+        line = np.stack(
+            [
+                cohort_schedule.predict(schedule, h, m, t)
+                for h, m, t in zip(
+                    *np.broadcast_arrays(values["height"], values["mass"], values["period"]),
+                    strict=True,
+                )
+            ]
+        )
+        for row, gain in enumerate(gains):
+            ax = axes[row, col]
+            for k, group in enumerate(groups):
+                c = colours[k % len(colours)]
+                ax.plot(span, line[:, k, row], color=c, label=f"{group} (schedule)")
+                for pid, table in tuned.items():
+                    held = patients[pid]["split"] == "held_out"
+                    ax.plot(
+                        patients[pid][axis],
+                        table[group][gain],
+                        "o",
+                        color=c,
+                        markerfacecolor="none" if held else c,
+                    )
+            ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.set_xlabel("height (m)" if axis == "height" else "mass (kg)")
+            ax.set_ylabel(gain)
+    fig.suptitle("own tuned gains (filled: training, hollow: held out) and the schedule")
+    _legend_below(fig, axes[0, 0])
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def cohort_ratios(headline: dict, path: pathlib.Path) -> None:
+    """Each held-out patient's ITAE over its own tune's, per method (1 = as good as its own)."""
+    from exojax.cohort import heldout as cohort_heldout  # noqa: PLC0415
+
+    methods = [m for m in cohort_heldout.METHODS if "itae_ratio" in headline.get(m, {})]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
+    for x, method in enumerate(methods):
+        ratios = list(headline[method]["itae_ratio"].values())
+        finite = [r for r in ratios if r == r and r != float("inf")]
+        ax.plot([x] * len(finite), finite, "o", alpha=0.7)
+        ax.plot([x - 0.2, x + 0.2], [headline[method]["itae_ratio_median"]] * 2, color="black")
+    ax.axhline(1.0, **REFERENCE_STYLE)
+    ax.set_xticks(range(len(methods)), [cohort_heldout.METHOD_LABELS[m] for m in methods])
+    ax.set_yscale("log")
+    ax.set_ylabel("ITAE / own tune's")
+    ax.set_title("held-out patients (bar: median)")
+    ax.grid(True, which="both", axis="y", alpha=0.3)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

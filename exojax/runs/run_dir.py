@@ -1,0 +1,217 @@
+"""A tune's run directory: the refusals before anything is written, what a run records there, and
+its outputs (result.json, history.json, gains.yaml for ros2_control's pid_controller,
+convergence.png).
+
+The lifecycle itself (refuse, force, resume, checkpoint) is `exojax.runs.lifecycle.RunDir`'s; this
+module names a tune's files and adds what a tune's resume must match. Every refusal is a
+`RunError`, one line for the user, raised before a file is touched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import pathlib
+
+from exojax import config as cfg
+from exojax.core import gainset
+from exojax.core.joints import JOINT_NAMES
+from exojax.engines.choice import Choice
+from exojax.runs import lifecycle
+from exojax.runs.lifecycle import (
+    RunError as RunError,  # the refusals' type, where callers look for it
+)
+from exojax.runs.lifecycle import json_safe as json_safe  # (as api and evaluation import it)
+
+RUN_FILES = (
+    "run.json",
+    "config.json",
+    "zn.json",
+    "history.json",
+    "result.json",
+    "gains.yaml",
+    "convergence.png",
+    "checkpoints",
+)
+
+
+def directory(out: pathlib.Path) -> lifecycle.RunDir:
+    """A tune's run directory: its files, resumable once it holds config.json."""
+    return lifecycle.RunDir(out, RUN_FILES, kind="run", resume_from="config.json")
+
+
+def check(out: pathlib.Path, resume: bool, force: bool) -> None:
+    """Refuse to overwrite a run unless asked; checked before anything is written."""
+    directory(out).check(resume, force)
+
+
+def _stored(out: pathlib.Path, name: str) -> dict:
+    return directory(out).read_json(name)
+
+
+def started_backend(out: pathlib.Path) -> str | None:
+    """The engine a run directory's run was started on (None for a new run)."""
+    return _stored(out, "run.json").get("backend") if (out / "run.json").exists() else None
+
+
+def without_backend(config_dict: dict) -> dict:
+    """A configuration's dict less its engine: what a resumed or reused run must match."""
+    run = config_dict.get("run")
+    if not isinstance(run, dict):
+        return config_dict
+    return {**config_dict, "run": {k: v for k, v in run.items() if k != "backend"}}
+
+
+def matches(stored: dict, config: cfg.Config) -> bool:
+    """Whether a run's stored config.json is `config`, the engine aside. The stored one is read
+    through `config.from_dict` first, so a key added since it was written (`run.sides`) takes its
+    default, as it did for that run."""
+    try:
+        stored = cfg.to_dict(cfg.from_dict(stored))
+    except (cfg.ConfigError, TypeError):
+        return False
+    current = json.loads(json.dumps(cfg.to_dict(config)))
+    return without_backend(json.loads(json.dumps(stored))) == without_backend(current)
+
+
+def check_resume(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
+    """Refuse a resume that would not continue the run in `out`. Writes nothing.
+
+    Raises:
+        RunError: another configuration, the other engine, or an input file (the gait CSV, the
+            MJCF, the cohort's patients) whose content changed since the run started.
+    """
+    if not matches(_stored(out, "config.json"), config):
+        raise RunError(
+            f"{out} was started with another configuration; resume it with the "
+            "same config and options, or --force to start over"
+        )
+    # config.json names the input files by path only: their content must be the same too. A run
+    # recorded before a file was digested has no entry for it, and is not refused for it.
+    stored = _stored(out, "run.json").get("inputs", {}) if (out / "run.json").exists() else {}
+    for path, digest in input_digests(config).items():
+        if stored.get(path, digest) != digest:
+            raise RunError(
+                f"{path} has changed since the run in {out} started: restore it, or --force "
+                "to start over"
+            )
+    # float32 MJX and the float64 C engine take different paths: a resume on the other
+    # engine would not end where the run would have.
+    started_on = started_backend(out)
+    if started_on not in (None, choice.backend):
+        raise RunError(f"{out} was tuned on {started_on}; resume it there (--backend {started_on})")
+
+
+def record(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
+    """A new run's record in `out` (which exists): config.json, and run.json (the engine, why,
+    the predicted seconds and the digests of the input files)."""
+    (out / "config.json").write_text(json.dumps(cfg.to_dict(config), indent=2) + "\n")
+    run_info = {"backend": choice.backend, "why": choice.reason}
+    if choice.predicted_s:
+        run_info["predicted_s"] = choice.predicted_s
+    if inputs := input_digests(config):
+        run_info["inputs"] = inputs
+    (out / "run.json").write_text(json.dumps(run_info, indent=2) + "\n")
+
+
+def input_digests(config: cfg.Config) -> dict:
+    """{path: sha256} of the files a configuration reads: its gait CSV, its MJCF and a cohort's
+    patients (`[cohort] file` and `holdout_file`)."""
+    named = (config.gait.file, config.model.file, config.cohort.file, config.cohort.holdout_file)
+    paths = [p for p in named if p]
+    return {p: hashlib.sha256(pathlib.Path(p).read_bytes()).hexdigest() for p in paths}
+
+
+# ros2_controllers' pid_controller and control_toolbox's PID parameters, as named in
+# https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html and
+# https://control.ros.org/rolling/doc/api/structcontrol__toolbox_1_1AntiWindupStrategy.html
+GAINS_YAML_HEADER = """\
+# PID gains tuned by exojax ({method}, {iterations} iterations x {particles} particles, seed {seed},
+# sides {sides}) and the controller they were tuned in.
+#
+# pid_controller (ros2_controllers; control_toolbox's PID), parameter names from
+#   https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html
+#   gains.<joint>.p, i, d: Kp (N m/rad), Ki (N m/(rad s)), Kd (N m s/rad) on e = q_ref - q (rad);
+#   u_clamp_max/min: the torque limit (N m); antiwindup_strategy: conditional_integration;
+#   i_clamp_max/min: unbounded (exojax's law has no integral clamp).
+#   The derivative is of the position error (reference_and_state_interfaces: [position]).
+# controller_manager.update_rate: 1 / control period (Hz).
+# joint_trajectory_controller.gains: the same p, i, d in the form earlier exojax versions wrote.
+# exojax (keys pid_controller has no name for):
+#   sides: "shared" (left and right of a joint kind tuned as one) or "separate";
+#   control_period_s: the period the loop was tuned at (the controller's: [loop] control_every
+#     physics steps), s;
+#   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
+#   antiwindup: conditional_integration = the integral holds while the output is saturated and
+#     the error drives it further into saturation;
+#   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m;
+#   joint_names: exojax's role (hip_l ... ankle_r) -> the robot's joint, as pid_controller names
+#     it in dof_names and gains (the joint_trajectory_controller block keeps the roles).
+"""
+
+
+def ros2_parameters(result: dict) -> dict:
+    """gains.yaml's content: pid_controller's parameters for the six joints, the controller
+    manager's rate, the former joint_trajectory_controller gains, and exojax's own keys."""
+    gain_set = gainset.from_table(result["gains"])
+    control = result["controller"]
+    limits = control["torque_limit_nm"]
+    # The robot's joint names where its model names them otherwise than exojax's roles.
+    names = control.get("joint_names") or {role: role for role in JOINT_NAMES}
+    pid = {
+        names[joint]: {
+            **gains,
+            "u_clamp_max": limits[joint],
+            "u_clamp_min": -limits[joint],
+            "antiwindup_strategy": "conditional_integration",
+            "i_clamp_max": math.inf,
+            "i_clamp_min": -math.inf,
+        }
+        for joint, gains in gainset.to_ros2(gain_set).items()
+    }
+    return {
+        "controller_manager": {
+            "ros__parameters": {"update_rate": round(1.0 / control["control_period_s"])}
+        },
+        "pid_controller": {
+            "ros__parameters": {
+                "dof_names": [names[role] for role in JOINT_NAMES],
+                "command_interface": "effort",
+                "reference_and_state_interfaces": ["position"],
+                "gains": pid,
+            }
+        },
+        "joint_trajectory_controller": {"ros__parameters": {"gains": gainset.to_ros2(gain_set)}},
+        "exojax": {
+            "sides": gain_set.sides,
+            "control_period_s": control["control_period_s"],
+            "derivative_filter_tau_s": control["derivative_tau_s"],
+            "antiwindup": control["antiwindup"],
+            "torque_limit_nm": dict(limits),
+            "joint_names": dict(names),
+        },
+    }
+
+
+def gains_yaml(result: dict) -> str:
+    """gains.yaml's text: the header that documents it, then `ros2_parameters`."""
+    import yaml  # noqa: PLC0415
+
+    header = GAINS_YAML_HEADER.format(
+        sides=result.get("sides", "shared"), **{k: result[k] for k in _HEADER_KEYS}
+    )
+    return header + yaml.safe_dump(ros2_parameters(result), sort_keys=False)
+
+
+_HEADER_KEYS = ("method", "iterations", "particles", "seed")
+
+
+def write(out: pathlib.Path, result: dict, history: dict) -> None:
+    """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
+    (out / "history.json").write_text(json.dumps(json_safe(history), indent=2) + "\n")
+    (out / "result.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
+    (out / "gains.yaml").write_text(gains_yaml(result))
+    from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
+
+    plots.convergence(history, out / "convergence.png")
