@@ -21,6 +21,7 @@ from collections.abc import Callable
 
 from exojax import config as cfg
 from exojax.core import gainset
+from exojax.runs import jsonio
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,9 +54,8 @@ class Result:
 
     def to_dict(self) -> dict:
         """result.json's content (a copy; a diverged score, +inf, as None as in the file)."""
-        from exojax.runs import run_dir  # noqa: PLC0415
 
-        return run_dir.json_safe(copy.deepcopy(self.data))
+        return jsonio.json_safe(copy.deepcopy(self.data))
 
     @classmethod
     def load(cls, path: str | pathlib.Path) -> Result:

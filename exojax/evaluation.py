@@ -6,7 +6,6 @@ pools them; a separate one (6 joints) per joint. Gains are read and checked by `
 
 from __future__ import annotations
 
-import json
 import pathlib
 
 import numpy as np
@@ -16,7 +15,7 @@ from exojax.control import margins
 from exojax.core import gainset, metrics
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
-from exojax.runs import run_dir
+from exojax.runs import jsonio
 
 
 def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict]:
@@ -72,7 +71,7 @@ def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
     out.mkdir(parents=True, exist_ok=True)
     report = dict(report, gains=gain_set.to_dict())
     # Strict JSON: a non-finite metric of a diverged rollout is null, as in result.json.
-    (out / "metrics.json").write_text(json.dumps(run_dir.json_safe(report), indent=2) + "\n")
+    jsonio.write_json(out / "metrics.json", report)
     np.savez(
         out / "traces.npz",
         t=tr["t"],

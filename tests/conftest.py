@@ -25,10 +25,7 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 absl.logging.set_verbosity(absl.logging.ERROR)
 
-from exojax.body import (
-    model,  # noqa: E402
-    task,  # noqa: E402
-)
+from exojax.body import model, task  # noqa: E402
 from exojax.engines.mjx import rollout as rollout_mjx  # noqa: E402
 
 CYCLE_STEPS = 1000  # one 2 s gait cycle at the model's 2 ms step

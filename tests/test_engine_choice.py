@@ -179,9 +179,9 @@ TABLE_SOURCES = (
 
 
 def test_packaged_table_is_the_benchmark_condensed():
-    """exojax/throughput.json is the kept GPU runs condensed, one entry each, so they cannot
+    """exojax/engines/throughput.json is the kept GPU runs condensed, one entry each, so they cannot
     drift apart."""
-    table = json.loads((ROOT / "exojax" / "throughput.json").read_text())
+    table = json.loads((ROOT / "exojax" / "engines" / "throughput.json").read_text())
     expected = {}
     for source, c_source in TABLE_SOURCES:
         measured = json.loads((ROOT / source).read_text())

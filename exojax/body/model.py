@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 
 from exojax.body import anthropometry
+from exojax.core import pid_kernel
 from exojax.core.joints import JOINT_NAMES
 
 # Package data (`models/` at the top of the repository is a link to it), so that an installed
@@ -222,10 +223,8 @@ def load_model(
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
     """Every model exojax runs is compiled here, so that what a rollout needs of every model
     (such as room for per-simulation controller state) is set in one place."""
-    from exojax.engines.mujoco import native  # noqa: PLC0415
-
     # The native C-engine loop keeps each simulation's gains and PID/ITAE state in userdata.
-    spec.nuserdata = max(spec.nuserdata, native.USERDATA_SIZE)
+    spec.nuserdata = max(spec.nuserdata, pid_kernel.USERDATA_SIZE)
     return spec.compile()
 
 

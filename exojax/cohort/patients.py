@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import io
 import math
 import re
@@ -277,3 +278,12 @@ def sides_of(patients: list[Patient], default: str) -> str:
             "patients ask for both shared and separate sides: one cohort tunes one layout"
         )
     return given.pop() if given else default
+
+
+def patient_seed(seed: int, patient_id: str) -> int:
+    """A patient's own seed, from the run's seed and its id alone (so not from who else is in
+    the cohort); the default subject keeps the run's seed, as `exojax tune` would."""
+    if patient_id == DEFAULT_ID:
+        return seed
+    digest = hashlib.sha256(f"{seed}:{patient_id}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF

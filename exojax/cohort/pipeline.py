@@ -28,7 +28,6 @@ neither (a test holds it).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import pathlib
@@ -42,7 +41,7 @@ from exojax import zn
 from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort import patients as cohort_patients
 from exojax.cohort import schedule as cohort_schedule
-from exojax.cohort.patients import DEFAULT_ID, CohortError, Patient
+from exojax.cohort.patients import DEFAULT_ID, CohortError, Patient, patient_seed
 from exojax.control import margin_floor
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
@@ -171,15 +170,6 @@ def choose_backend(plan_: Plan, simulations: int, started_on: str | None) -> eng
         config.swarm.iterations,
         os.cpu_count() or 1,
     )
-
-
-def patient_seed(seed: int, patient_id: str) -> int:
-    """A patient's own seed, from the run's seed and its id alone (so not from who else is in
-    the cohort); the default subject keeps the run's seed, as `exojax tune` would."""
-    if patient_id == DEFAULT_ID:
-        return seed
-    digest = hashlib.sha256(f"{seed}:{patient_id}".encode()).digest()
-    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
 
 
 def robust_seed(seed: int) -> int:

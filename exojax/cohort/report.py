@@ -12,10 +12,9 @@ import numpy as np
 from exojax import config as cfg
 from exojax.body import anthropometry
 from exojax.cohort import heldout as cohort_heldout
-from exojax.cohort.patients import DEFAULT_ID
-from exojax.cohort.pipeline import patient_seed
+from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
-from exojax.runs import run_dir
+from exojax.runs import jsonio, run_dir
 from exojax.tuning import single as tuning
 
 
@@ -107,14 +106,14 @@ def write(out: pathlib.Path, plan_, result_: dict, outcomes, which, answers) -> 
         _patient_files(out / "patients" / pid, plan_.configs[pid], result_, outcomes[i], pid)
     if answers["schedule"] is not None:
         (out / "schedule.json").write_text(json.dumps(answers["schedule"], indent=2) + "\n")
-    (out / "cohort.json").write_text(json.dumps(run_dir.json_safe(result_), indent=2) + "\n")
+    jsonio.write_json(out / "cohort.json", result_)
     (out / "report.md").write_text(report_md(result_, answers["schedule"]))
-    from exojax.runs import plots  # noqa: PLC0415
+    from exojax.cohort import figures  # noqa: PLC0415
 
     if answers["schedule"] is not None:
-        plots.cohort_gains(result_, answers["schedule"], out / "gains_vs_subject.png")
+        figures.gains_vs_subject(result_, answers["schedule"], out / "gains_vs_subject.png")
     if any("itae_ratio" in h for h in result_["headline"].values()):
-        plots.cohort_ratios(result_["headline"], out / "heldout_ratio.png")
+        figures.heldout_ratios(result_["headline"], out / "heldout_ratio.png")
 
 
 def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, pid) -> None:
@@ -133,10 +132,8 @@ def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, p
     one["seed"] = result_["per_patient"][pid]["seed"]
     one["final_set"] = outcome.final_set
     one["controller"] = tuning.controller(cfg.build_task(config))
-    (folder / "result.json").write_text(json.dumps(run_dir.json_safe(one), indent=2) + "\n")
-    (folder / "history.json").write_text(
-        json.dumps(run_dir.json_safe(outcome.history), indent=2) + "\n"
-    )
+    jsonio.write_json(folder / "result.json", one)
+    jsonio.write_json(folder / "history.json", outcome.history)
     (folder / "gains.yaml").write_text(run_dir.gains_yaml(one))
 
 

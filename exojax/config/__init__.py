@@ -29,13 +29,8 @@ from exojax.cohort import patients as cohort_patients
 from exojax.core import gainset
 from exojax.core import loop as control_loop
 from exojax.core.joints import JOINT_NAMES
+from exojax.engines.names import BACKENDS, MJX_IMPLS  # noqa: F401  (part of the config's vocabulary)
 from exojax.optim import search_space, swarm
-
-BACKENDS = ("auto", "mjx", "mujoco")
-# MJX's implementations of the physics: "jax" (XLA's kernels, on any JAX device) and "warp"
-# (MuJoCo Warp's own CUDA kernels; needs the optional warp-lang package, and runs on the CPU too).
-MJX_IMPLS = ("jax", "warp")
-
 
 # The longest horizon a run takes, in physics steps: 2 000 s of simulated gait at the built-in
 # model's 2 ms step, far past any experiment's. The reference table, the traces and the rollouts'

@@ -8,7 +8,7 @@ C-engine rollouts run the very same law and a parity test compares engines, not 
 
 Around the law, the loop a robot runs (`exojax.core.loop`): `measure` is what the encoder
 reads (noise, then the nearest count), `actuate` what reaches the motor (the delay line, the
-torque-rate limit, the held command). The native loop (`exojax.engines.mujoco.kernel`) runs the same
+torque-rate limit, the held command). The native loop (`exojax.core.pid_kernel`) runs the same
 three steps in scalar code, in the same order of operations.
 """
 
@@ -72,7 +72,7 @@ def per_actuator(gains, xp=np):
 
 # The loop around the law (`exojax.core.loop`): what the controller reads, and what reaches
 # the motor. The same functions run in the NumPy and MJX loops; the native loop's scalar code
-# (`exojax.engines.mujoco.kernel`) follows them operation for operation.
+# (`exojax.core.pid_kernel`) follows them operation for operation.
 
 
 def measure(q, noise, resolution: float, xp=np):

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from exojax.config import MJX_IMPLS
+from exojax.engines.names import MJX_IMPLS
 
 
 class Choice(NamedTuple):

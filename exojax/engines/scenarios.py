@@ -33,66 +33,10 @@ The reference implementations, one engine call per scenario, stay for the tests
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
-from exojax.body.task import Task
+from exojax.engines.batch import ScenarioError, Scenarios, noise_tables, stack  # noqa: F401
 from exojax.engines.mujoco import rollout as rollout_mujoco
-
-
-class ScenarioError(ValueError):
-    """Tasks that cannot share one batch; one line for the user."""
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Scenarios:
-    """S tasks of one structure and one horizon."""
-
-    tasks: tuple[Task, ...]
-
-    def __len__(self) -> int:
-        return len(self.tasks)
-
-    @property
-    def steps(self) -> int:
-        return self.tasks[0].steps
-
-    @property
-    def dt(self) -> float:
-        return self.tasks[0].dt
-
-
-def stack(tasks) -> Scenarios:
-    """Scenarios of `tasks`.
-
-    Raises:
-        ScenarioError: no task, or tasks whose models differ in structure, timestep or horizon,
-            whose controlled joints and actuators sit at other addresses, or whose control
-            configs differ (one program, on MJX, closes over them).
-    """
-    tasks = tuple(tasks)
-    if not tasks:
-        raise ScenarioError("a batch of scenarios needs at least one task")
-    first = tasks[0]
-    for i, t in enumerate(tasks[1:], 1):
-        if t.steps != first.steps or t.dt != first.dt:
-            raise ScenarioError(
-                f"scenario {i} has {t.steps} steps of {t.dt} s; scenario 0 has "
-                f"{first.steps} of {first.dt} s: a batch shares one horizon"
-            )
-        # The sizes of what MjData holds must agree for one batch (`Batch.set_models`).
-        for size in ("nq", "nv", "nu", "na", "nbody", "ngeom", "npair", "nuserdata", "nsensordata"):
-            if getattr(t.mj_model, size) != getattr(first.mj_model, size):
-                raise ScenarioError(f"scenario {i}'s model differs from scenario 0's in {size}")
-        for what in ("qpos", "actuator"):
-            if not np.array_equal(getattr(t.adr, what), getattr(first.adr, what)):
-                raise ScenarioError(f"scenario {i}'s joints differ from scenario 0's in {what}")
-        if t.control != first.control:
-            raise ScenarioError(f"scenario {i}'s control config differs from scenario 0's")
-        if t.loop != first.loop:
-            raise ScenarioError(f"scenario {i}'s [loop] differs from scenario 0's")
-    return Scenarios(tasks)
 
 
 def _check_gains(scenarios: Scenarios, gains) -> np.ndarray:
@@ -142,15 +86,6 @@ def evaluate(
         tables,
     )
     return flat.reshape(s, p, -1)
-
-
-def noise_tables(scenarios: Scenarios, stream: int | None) -> list[np.ndarray] | None:
-    """Every scenario's measurement noise of `stream` (`Task.noise`); None for the evaluation
-    stream, which each engine reads from its task itself."""
-    if stream is None:
-        return None
-    # One batch shares its [loop] and horizon (`stack` checks), so one table serves all.
-    return [scenarios.tasks[0].noise(stream)] * len(scenarios)
 
 
 def _evaluate_each(scenarios: Scenarios, gains, nthread: int = 0, native_loop=None, tables=None):

@@ -34,7 +34,7 @@ import sys
 import time
 
 from exojax.experiments import methods_report as mr
-from exojax.runs import lifecycle
+from exojax.runs import jsonio, lifecycle
 from exojax.runs.args import OneLineParser, int_at_least, positive_int
 
 EXPERIMENTS = pathlib.Path(__file__).resolve().parents[2] / "experiments"
@@ -214,7 +214,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
         },
     }
     lifecycle.RunDir(folder, ("study.json",)).write_json("study.json", study)
-    return json.loads(json.dumps(lifecycle.json_safe(study)))
+    return json.loads(json.dumps(jsonio.json_safe(study)))
 
 
 def _entry(config, zn_result: dict, gains, total: float) -> dict:
@@ -282,7 +282,7 @@ def study(configs: dict, seeds: list[int], out: pathlib.Path, command: str, stop
     }
     directory(out).write_json("methods.json", results)
     (out / "report.md").write_text(
-        mr.report_markdown(json.loads(json.dumps(lifecycle.json_safe(results))))
+        mr.report_markdown(json.loads(json.dumps(jsonio.json_safe(results))))
     )
     return results
 

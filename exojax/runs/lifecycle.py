@@ -44,12 +44,12 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
-import math
 import pathlib
 import shutil
 import sys
 from collections.abc import Callable, Iterator, Sequence
 
+from exojax.runs import jsonio
 from exojax.runs.args import UsageError
 
 EXIT_USAGE = 2
@@ -223,7 +223,7 @@ class RunDir:
 
     def write_json(self, name: str, value) -> None:
         """`value` as strict JSON (a non-finite float as null), indented, into `name`."""
-        (self.path / name).write_text(json.dumps(json_safe(value), indent=2) + "\n")
+        jsonio.write_json(self.path / name, value)
 
     @contextlib.contextmanager
     def checkpoints(self, name: str = "checkpoints") -> Iterator:
@@ -244,17 +244,6 @@ def _remove(path: pathlib.Path) -> None:
         shutil.rmtree(path)
     elif path.exists():
         path.unlink()
-
-
-def json_safe(value):
-    """Non-finite floats (a diverged score is +inf) as null: strict JSON has no Infinity."""
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def user_errors(extra: Sequence[type[Exception]] = ()) -> tuple[type[Exception], ...]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pathlib
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -39,7 +40,7 @@ def _style(label: str) -> dict:
     return METHOD_STYLE.get(label, {})
 
 
-def _legend_below(fig, ax) -> None:
+def legend_below(fig, ax) -> None:
     """One legend for all panels, under them: above them it collides with the suptitle."""
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), frameon=False)
@@ -55,7 +56,6 @@ def joint_traces(traces: dict, path: pathlib.Path, quantity: str, title: str = "
             "torque" (actuator torque, N m).
         title: the figure's title.
     """
-    import numpy as np  # noqa: PLC0415
 
     ylabel = {"tracking": "angle (°)", "error": "error q_ref − q (°)", "torque": "torque (N·m)"}
     fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.0), sharex=True, layout="constrained")
@@ -78,7 +78,7 @@ def joint_traces(traces: dict, path: pathlib.Path, quantity: str, title: str = "
         ax.set_ylabel(f"{kind} {ylabel[quantity]}")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    _legend_below(fig, axes[0])
+    legend_below(fig, axes[0])
     if title:
         fig.suptitle(title, fontsize="medium")
     fig.savefig(path, dpi=110)
@@ -94,7 +94,6 @@ def convergence_band(histories: dict, path: pathlib.Path, title: str = "") -> No
         path: the PNG to write.
         title: the figure's title.
     """
-    import numpy as np  # noqa: PLC0415
 
     # One panel per swarm: the joint kinds, or the single "total" of joint mode.
     kinds = list(next(iter(histories.values()))[0]["best"])
@@ -132,7 +131,7 @@ def convergence_band(histories: dict, path: pathlib.Path, title: str = "") -> No
         ax.set_xlabel("iteration")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("best ITAE (rad·s²)")
-    _legend_below(fig, axes[0])
+    legend_below(fig, axes[0])
     if title:
         fig.suptitle(title, fontsize="medium")
     fig.savefig(path, dpi=110)
@@ -157,7 +156,7 @@ def schedules(histories: dict, path: pathlib.Path) -> None:
         ax.set_ylim(bottom=-0.1, top=max(max(h[key]) for h in histories.values()) * 1.15 + 0.1)
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("value (dimensionless)")
-    _legend_below(fig, axes[0])
+    legend_below(fig, axes[0])
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -184,77 +183,4 @@ def filmstrip(frames: list, labels: list, path: pathlib.Path, title: str = "") -
     if title:
         fig.suptitle(title, fontsize="medium")
     fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def cohort_gains(result: dict, schedule: dict, path: pathlib.Path) -> None:
-    """Each patient's own tuned gains against height and mass (filled: training, hollow: held
-    out), with the schedule drawn through them: its prediction along each axis, the other
-    values at the training patients' means."""
-    import numpy as np  # noqa: PLC0415
-
-    from exojax.cohort import schedule as cohort_schedule  # noqa: PLC0415
-
-    patients = {p["id"]: p for p in result["patients"]}
-    tuned = {pid: e["gains"] for pid, e in result["per_patient"].items() if pid != "default"}
-    groups, gains = schedule["groups"], schedule["gains"]
-    train = [p for p in result["patients"] if p["split"] == "train"]
-    means = {k: float(np.mean([p[k] for p in train])) for k in ("height", "mass", "period")}
-    fig, axes = plt.subplots(len(gains), 2, figsize=(8.0, 7.5), layout="constrained", squeeze=False)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for col, axis in enumerate(("height", "mass")):
-        lo, hi = schedule["fit_range"][axis]
-        span = np.linspace(lo, hi, 50)
-        values = {**means, axis: span}
-        line = np.stack(
-            [
-                cohort_schedule.predict(schedule, h, m, t)
-                for h, m, t in zip(
-                    *np.broadcast_arrays(values["height"], values["mass"], values["period"]),
-                    strict=True,
-                )
-            ]
-        )
-        for row, gain in enumerate(gains):
-            ax = axes[row, col]
-            for k, group in enumerate(groups):
-                c = colours[k % len(colours)]
-                ax.plot(span, line[:, k, row], color=c, label=f"{group} (schedule)")
-                for pid, table in tuned.items():
-                    held = patients[pid]["split"] == "held_out"
-                    ax.plot(
-                        patients[pid][axis],
-                        table[group][gain],
-                        "o",
-                        color=c,
-                        markerfacecolor="none" if held else c,
-                    )
-            ax.set_yscale("log")
-            ax.grid(True, which="both", alpha=0.3)
-            ax.set_xlabel("height (m)" if axis == "height" else "mass (kg)")
-            ax.set_ylabel(gain)
-    fig.suptitle("own tuned gains (filled: training, hollow: held out) and the schedule")
-    _legend_below(fig, axes[0, 0])
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def cohort_ratios(headline: dict, path: pathlib.Path) -> None:
-    """Each held-out patient's ITAE over its own tune's, per method (1 = as good as its own)."""
-    from exojax.cohort import heldout as cohort_heldout  # noqa: PLC0415
-
-    methods = [m for m in cohort_heldout.METHODS if "itae_ratio" in headline.get(m, {})]
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), layout="constrained")
-    for x, method in enumerate(methods):
-        ratios = list(headline[method]["itae_ratio"].values())
-        finite = [r for r in ratios if r == r and r != float("inf")]
-        ax.plot([x] * len(finite), finite, "o", alpha=0.7)
-        ax.plot([x - 0.2, x + 0.2], [headline[method]["itae_ratio_median"]] * 2, color="black")
-    ax.axhline(1.0, **REFERENCE_STYLE)
-    ax.set_xticks(range(len(methods)), [cohort_heldout.METHOD_LABELS[m] for m in methods])
-    ax.set_yscale("log")
-    ax.set_ylabel("ITAE / own tune's")
-    ax.set_title("held-out patients (bar: median)")
-    ax.grid(True, which="both", axis="y", alpha=0.3)
-    fig.savefig(path, dpi=120)
     plt.close(fig)

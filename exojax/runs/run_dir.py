@@ -18,11 +18,10 @@ from exojax import config as cfg
 from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.choice import Choice
-from exojax.runs import lifecycle
+from exojax.runs import jsonio, lifecycle
 from exojax.runs.lifecycle import (
     RunError as RunError,  # the refusals' type, where callers look for it
 )
-from exojax.runs.lifecycle import json_safe as json_safe  # (as api and evaluation import it)
 
 RUN_FILES = (
     "run.json",
@@ -209,8 +208,8 @@ _HEADER_KEYS = ("method", "iterations", "particles", "seed")
 
 def write(out: pathlib.Path, result: dict, history: dict) -> None:
     """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
-    (out / "history.json").write_text(json.dumps(json_safe(history), indent=2) + "\n")
-    (out / "result.json").write_text(json.dumps(json_safe(result), indent=2) + "\n")
+    jsonio.write_json(out / "history.json", history)
+    jsonio.write_json(out / "result.json", result)
     (out / "gains.yaml").write_text(gains_yaml(result))
     from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 

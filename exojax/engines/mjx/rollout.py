@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 
 from exojax.body.task import Task
-from exojax.config import MJX_IMPLS
 from exojax.core import metrics, pid
+from exojax.engines.names import MJX_IMPLS
 
 with contextlib.redirect_stdout(io.StringIO()):
     # Without warp-lang installed, MJX prints an import notice to stdout; it is harmless noise
@@ -96,7 +96,7 @@ def quiet_line_search(mjx_model):
 def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
     """Move the task to the default JAX device, once.
 
-    `impl` is one of `exojax.config.MJX_IMPLS`; "warp" sizes its buffers for `batch`
+    `impl` is one of `exojax.engines.names.MJX_IMPLS`; "warp" sizes its buffers for `batch`
     simulations a call (required there: a larger batch would lose contacts).
     """
     if impl not in MJX_IMPLS:

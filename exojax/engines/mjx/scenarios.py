@@ -42,9 +42,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from exojax.engines.batch import noise_tables
 from exojax.engines.mjx import rollout as rollout_mjx
 from exojax.engines.mjx import sharding
-from exojax.engines.scenarios import noise_tables
 
 
 class Stacked(NamedTuple):

@@ -41,7 +41,7 @@ member's, exactly once, in the header's order, at the same offsets for two model
 sizes; then the compiled loop runs on a probe model and must match the NumPy law bit for bit,
 on the ideal loop and on one with every part of the loop around the law switched on.
 The callback that bakes the offsets in is compiled once a process (about half a second); the
-loop body it calls (`exojax.engines.mujoco.kernel`) is compiled once and cached on disk by numba. A
+loop body it calls (`exojax.core.pid_kernel`) is compiled once and cached on disk by numba. A
 `Batch` used from several Python threads at once would race on the global callback: one call
 at a time.
 
@@ -61,8 +61,8 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax.engines.mujoco import kernel
-from exojax.engines.mujoco.kernel import (  # noqa: F401 (the layout, for compile_spec and the tests)
+from exojax.core import pid_kernel as kernel
+from exojax.core.pid_kernel import (  # noqa: F401 (the layout, for compile_spec and the tests)
     MAX_JOINTS,
     USERDATA_SIZE,
     Loop,

@@ -1,9 +1,11 @@
-"""What runs inside mj_step for the native loop (`exojax.engines.mujoco.native`): the per-simulation userdata
-layout, the shared table, the loop body compiled by numba, and the callback that hands it the
-mjData's qpos, ctrl and userdata.
+"""The PID law and the ITAE sum compiled by numba to run inside mj_step (the C engine's native
+loop, `exojax.engines.mujoco.native`): the per-simulation userdata layout, the shared table,
+the loop body, and the callback that hands it the mjData's qpos, ctrl and userdata.
 
 Everything the loop body reads is defined in this file, so that numba's on-disk cache of it,
-which a change of this file invalidates, never outlives the layout it was compiled for.
+which a change of this file invalidates, never outlives the layout it was compiled for. It sits
+in `core` beside the array form of the same law (`exojax.core.pid`): it imports only mujoco and
+numpy, and every model exojax compiles reserves its userdata (`exojax.body.model.compile_spec`).
 """
 
 from __future__ import annotations
