@@ -203,13 +203,15 @@ def test_every_user_error_named_exists():
 def test_user_errors_import_nothing():
     """Asking for the user errors imports no module (a bad MUJOCO_GL fails MuJoCo's import)."""
     code = (
-        "import sys; from exojax import lifecycle; lifecycle.user_errors(); "
+        "import sys; from exojax.runs import lifecycle; lifecycle.user_errors(); "
         "print(sorted(m for m in sys.modules if m.startswith('exojax')), 'mujoco' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
-    assert out.strip() == "['exojax', 'exojax.runs.args', 'exojax.runs.lifecycle'] False"
+    loaded = "['exojax', 'exojax.core', 'exojax.core.joints', 'exojax.runs', 'exojax.runs.args', "
+    loaded += "'exojax.runs.jsonio', 'exojax.runs.lifecycle'] False"
+    assert out.strip() == loaded
 
 
 @pytest.mark.parametrize("waiting_in", ["close", "save"])

@@ -164,7 +164,9 @@ def test_without_numba_one_line_on_stderr_and_the_numpy_loop_runs():
     script = (
         "import sys; sys.modules['numba'] = None\n"
         "import numpy as np\n"
-        "from exojax import model, native, rollout_mujoco, task\n"
+        "from exojax.body import model, task\n"
+        "from exojax.engines.mujoco import native\n"
+        "from exojax.engines.mujoco import rollout as rollout_mujoco\n"
         "t = task.make_task(model.load_model(), steps=30)\n"
         f"g = np.array({BASE.tolist()})[None]\n"
         "a = rollout_mujoco.evaluate(t, g); b = rollout_mujoco.evaluate(t, g)\n"

@@ -16,7 +16,8 @@ DATA = ROOT / "exojax" / "models"
 SMOKE = """
 import pathlib, sys
 import exojax
-from exojax import config, model
+from exojax import config
+from exojax.body import model
 site = pathlib.Path(sys.argv[1]).resolve()
 assert pathlib.Path(exojax.__file__).resolve().is_relative_to(site), exojax.__file__
 assert model.MODEL_PATH.resolve().is_relative_to(site), model.MODEL_PATH
@@ -59,7 +60,7 @@ def test_the_wheel_holds_every_data_file(wheel):
     """Every file of exojax/models (the MJCF, the gait tables, their sources) is in the wheel."""
     names = set(zipfile.ZipFile(wheel).namelist())
     expected = {f"exojax/models/{p.name}" for p in DATA.iterdir() if p.is_file()}
-    assert {"exojax/models/exo_human.xml", "exojax/throughput.json"} <= names
+    assert {"exojax/models/exo_human.xml", "exojax/engines/throughput.json"} <= names
     assert expected <= names, sorted(expected - names)
 
 

@@ -219,7 +219,9 @@ import json, sys
 import jax
 jax.config.update("jax_compilation_cache_dir", sys.argv[1])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
-from exojax import cli, scenarios_mjx, sharding
+from exojax import cli
+from exojax.engines.mjx import scenarios as scenarios_mjx
+from exojax.engines.mjx import sharding
 assert jax.device_count() == int(sys.argv[4]), jax.devices()
 meshes, batch_mesh = [], sharding.batch_mesh
 def recorded(devices=None):
