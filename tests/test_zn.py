@@ -454,6 +454,25 @@ def test_run_zn_many_equals_run_zn_for_each_subject():
     assert all(info["result"] == together[info["model"]] for _, _, info in reported)
 
 
+def test_run_zn_equals_each_kind_searched_alone():
+    """run_zn, the lockstep with one model, gives each joint kind's search alone through its own
+    `simulate` to the bit, and reports the kinds in order as run_zn always has."""
+    config = dataclasses.replace(zn.default_zn_config(), precision=0.05, periods=3.0, candidates=8)
+    (m,) = _subjects()[1:2]
+    reported = []
+    result = zn.run_zn(m, config, progress=lambda *args: reported.append(args))
+    alone = {}
+    for kind, test in zn.plans(m, config).items():
+        simulate = zn.make_joint_loop(m, test.rig, config.step, test.duration)
+        dt = float(m.opt.timestep)
+        ku, tu = zn.ultimate_gain(simulate, dt, test.kp_start, test.kp_step, config)
+        kp, ki, kd = zn.zn_gains(ku, tu)
+        alone[kind] = {"ku": ku, "tu": tu, "kp": kp, "ki": ki, "kd": kd}
+    assert result == alone
+    kus = {f"Ku {kind}": r["ku"] for kind, r in alone.items()}
+    assert reported == [(i + 1, 3, dict(list(kus.items())[: i + 1])) for i in range(3)]
+
+
 def test_run_zn_many_raises_the_error_run_zn_would_raise_first():
     """A ladder too short for any subject: run_zn's error of the first model, and no model
     reported done."""
@@ -500,8 +519,8 @@ def test_lockstep_calls_keep_one_layout_and_the_simulation_cap(mj_model):
     cap = zn.CALL_SIMULATIONS
 
     def slot(m, n):
-        return zn._Slot(0, "hip", loop=types.SimpleNamespace(mj_model=m), kps=np.zeros(n))
+        return zn.search._Slot(0, "hip", loop=types.SimpleNamespace(mj_model=m), kps=np.zeros(n))
 
     slots = [slot(mj_model, cap // 2), slot(small, 3), slot(mj_model, cap // 2), slot(mj_model, 1)]
-    calls = zn._calls(slots)
+    calls = zn.search._calls(slots)
     assert [[slots.index(s) for s in call] for call in calls] == [[0, 2], [3], [1]]

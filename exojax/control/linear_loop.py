@@ -1,6 +1,6 @@
 """A Z-N rig's P loop, linearised: the sampled closed loop, its ultimate gain and its period.
 
-`linearise` differentiates one physics step of the rig's model copy (`zn.loop_model`: contacts
+`linearise` differentiates one physics step of the rig's model copy (`rig.loop_model`: contacts
 off, the other joints held as in the test) by finite differences, `mujoco.mjd_transitionFD`, at
 the test's start with the actuators' activations in the state. The P law the test runs,
 `ctrl_k = Kp (q_ref - q_k)` from the angles sampled before step k, then closes the loop exactly:
@@ -16,7 +16,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from exojax import zn
+from exojax.control.rig import Rig, ZNError, loop_model
 
 
 class LinearLoop(NamedTuple):
@@ -33,7 +33,7 @@ class LinearLoop(NamedTuple):
     dt: float  # s
 
 
-def linearise(mj_model: mujoco.MjModel, rig: zn.Rig, eps: float = 1e-6) -> LinearLoop:
+def linearise(mj_model: mujoco.MjModel, rig: Rig, eps: float = 1e-6) -> LinearLoop:
     """The rig's P loop open, linearised at its start (rig.qpos0, at rest, no activation).
 
     Args:
@@ -44,7 +44,7 @@ def linearise(mj_model: mujoco.MjModel, rig: zn.Rig, eps: float = 1e-6) -> Linea
     Returns:
         LinearLoop.
     """
-    m = zn.loop_model(mj_model, rig)
+    m = loop_model(mj_model, rig)
     mj_data = mujoco.MjData(m)
     mj_data.qpos[:] = rig.qpos0
     mujoco.mj_forward(m, mj_data)
@@ -94,15 +94,15 @@ def ultimate_gain(
         (ku, tu): N m/rad and s; tu is inf where the crossing eigenvalue is real.
 
     Raises:
-        zn.ZNError: the loop is unstable at the grid's smallest gain, or stable up to kp_max.
+        ZNError: the loop is unstable at the grid's smallest gain, or stable up to kp_max.
     """
     kps = np.linspace(0.0, kp_max, grid + 1)
     unstable = np.array([spectral_radius(loop, k) >= 1.0 for k in kps[1:]])
     if not unstable.any():
-        raise zn.ZNError(f"the linearised loop is stable up to Kp = {kp_max:g}")
+        raise ZNError(f"the linearised loop is stable up to Kp = {kp_max:g}")
     first = int(np.argmax(unstable))
     if first == 0:  # without feedback a joint may be neutral (no gravity), never unstable
-        raise zn.ZNError(f"the linearised loop is unstable from Kp = {kps[1]:g} down")
+        raise ZNError(f"the linearised loop is unstable from Kp = {kps[1]:g} down")
     lo, hi = kps[first], kps[first + 1]
     while hi - lo > precision * hi:
         mid = 0.5 * (lo + hi)

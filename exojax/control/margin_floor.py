@@ -16,16 +16,16 @@ margin given up; WEIGHT is a choice, not that bound, so a set a little below a f
 win where its ITAE is far lower (in the reduced methods study, 1 or 2 of each method's 10 sets
 ended at 27.6 to 30 deg against a 30 deg floor). `result.json`'s `margin_floor.met` tells.
 
-The loops are those of `exojax.control.margins`, which do not depend on the gains: each joint's plant
-at each pose is linearised and sampled at the control period once (`margins.linearise_joints`,
-`margins.held_plant`), and z^-delay P(z) kept on one frequency grid. For a batch of gain sets the
-open loop is then three multiply-adds per point, L = (Kp + Ki I(z) + Kd D(z)) z^-d P(z), and
-the crossings are read from the grid by interpolation (log |L| linear in between points, the
-phase linear), where `margins.loop_margins` refines each on the curve itself: the two agree to
-within 0.001 dB and 0.001 deg on stable loops of the paper's model and 0.02 on unstable ones
-(`tests/test_margin_floor.py` holds them to 0.05).
-Stability is read from the closed loop's eigenvalues, batched: its matrix is affine in the
-gains.
+The loops are those of `exojax.control.margins`, which do not depend on the gains: each joint's
+plant at each pose is linearised and sampled at the control period once
+(`margins.linearise_joints`, `margins.held_plant`), and z^-delay P(z) kept on one frequency
+grid. For a batch of gain sets the open loop is then three multiply-adds per point,
+L = (Kp + Ki I(z) + Kd D(z)) z^-d P(z), and the crossings are read from the grid by
+interpolation (log |L| linear in between points, the phase linear), where `margins.loop_margins`
+refines each on the curve itself: the two agree to within 0.001 dB and 0.001 deg on stable loops
+of the paper's model and 0.02 on unstable ones (`tests/test_margin_floor.py` holds them to
+0.05). Stability is read from the closed loop's eigenvalues, batched: its matrix is affine in
+the gains.
 
 This module is pure: no files, no printing.
 """
@@ -36,9 +36,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from exojax import zn
 from exojax.body.task import Task
 from exojax.control import margins
+from exojax.control.rig import ZNConfig
 from exojax.core.joints import JOINT_NAMES
 
 WEIGHT = 10.0  # the factor's growth per unit of relative shortfall (see the module docstring)
@@ -88,7 +88,7 @@ def floor_of(control) -> Floor:
 def make_loops(
     task: Task,
     period: float,
-    zn_config: zn.ZNConfig | None = None,
+    zn_config: ZNConfig | None = None,
     phases=margins.PHASES,
 ) -> Loops:
     """Each joint's loop at the gait's poses in the task's own loop (its control period and
@@ -97,7 +97,7 @@ def make_loops(
     Args:
         task: the tracking task.
         period: the gait cycle's period, s.
-        zn_config: how the other joints are held (`exojax.zn.ZNConfig`'s hold settings).
+        zn_config: how the other joints are held (`exojax.control.rig.ZNConfig`'s hold settings).
         phases: fractions of the cycle at which the loops are linearised.
 
     Returns:
@@ -160,7 +160,8 @@ def _padded(plant, size: int):
 
 
 def _grid(plants) -> np.ndarray:
-    """`exojax.control.margins`' grid of angles per control period, with every plant's pole angles."""
+    """`exojax.control.margins`' grid of angles per control period, with every plant's pole
+    angles."""
     poles = np.abs(np.angle(np.concatenate([np.linalg.eigvals(p.a) for p in plants])))
     low = margins.GRID_LOW * np.pi
     return np.unique(
@@ -329,7 +330,7 @@ class MarginFloor:
         self.floor = floor
 
     @classmethod
-    def of_task(cls, task: Task, period: float, zn_config: zn.ZNConfig | None = None):
+    def of_task(cls, task: Task, period: float, zn_config: ZNConfig | None = None):
         """The task's own floor (`[control]`'s keys) and its loops; None where the floor is off,
         so that a run without one linearises nothing."""
         floor = floor_of(task.control)

@@ -1,10 +1,10 @@
 """Stability margins of a gain set: each joint's loop, linearised at poses of the gait.
 
-Each joint is linearised alone (`exojax.control.linear_loop.linearise`) on a rig of `exojax.zn`: contacts
-off, the other five joints held by stiff spring-dampers about the pose, gravity at the pose
-carried by a constant feedforward, the actuator's first-order lag in the plant's state. The
-poses are the reference at a few phases of the gait cycle (`PHASES`). The loop is closed by the
-controller the rollouts run (`exojax.core.pid`), in discrete time:
+Each joint is linearised alone (`exojax.control.linear_loop.linearise`) on a rig of
+`exojax.control.rig`: contacts off, the other five joints held by stiff spring-dampers about the
+pose, gravity at the pose carried by a constant feedforward, the actuator's first-order lag in
+the plant's state. The poses are the reference at a few phases of the gait cycle (`PHASES`). The
+loop is closed by the controller the rollouts run (`exojax.core.pid`), in discrete time:
 
     C(z) = Kp + Ki T z / (z - 1) + Kd (alpha / T) (z - 1) / (z - (1 - alpha)),
     alpha = T / (tau + T),
@@ -40,9 +40,9 @@ from typing import NamedTuple
 import numpy as np
 from scipy import optimize
 
-from exojax import zn
 from exojax.body.task import Task
 from exojax.control import linear_loop
+from exojax.control.rig import ZNConfig, default_zn_config, make_rig
 from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
 
@@ -86,7 +86,8 @@ def held_plant(loop: linear_loop.LinearLoop, control_every: int) -> linear_loop.
 
 
 def pid_response(gains, z, period: float, derivative_tau: float):
-    """C(z) of `exojax.core.pid.step` at the complex points `z` (...,), for gains (3,) Kp, Ki, Kd."""
+    """C(z) of `exojax.core.pid.step` at the complex points `z` (...,), for gains (3,) Kp, Ki,
+    Kd."""
     kp, ki, kd = gains
     alpha = period / (derivative_tau + period)
     return kp + ki * period * z / (z - 1) + kd * (alpha / period) * (z - 1) / (z - (1 - alpha))
@@ -266,16 +267,16 @@ def gait_poses(task: Task, period: float, phases=PHASES) -> np.ndarray:
 
 
 def linearise_joints(
-    task: Task, poses: np.ndarray, zn_config: zn.ZNConfig | None = None
+    task: Task, poses: np.ndarray, zn_config: ZNConfig | None = None
 ) -> list[list[linear_loop.LinearLoop]]:
     """Each joint's loop at each pose, [role][pose]: the joint alone under test, the other five
-    held as `zn.make_rig` holds them (`zn_config`'s hold settings)."""
-    zn_config = zn_config or zn.default_zn_config()
+    held as `make_rig` holds them (`zn_config`'s hold settings)."""
+    zn_config = zn_config or default_zn_config()
     return [
         [
             linear_loop.linearise(
                 task.mj_model,
-                zn.make_rig(task.mj_model, task.adr, [role], pose, zn_config, np.ones((1, 1))),
+                make_rig(task.mj_model, task.adr, [role], pose, zn_config, np.ones((1, 1))),
             )
             for pose in poses
         ]
@@ -290,7 +291,7 @@ def margins(
     phases=PHASES,
     control_every: int = 1,
     delay: int = 0,
-    zn_config: zn.ZNConfig | None = None,
+    zn_config: ZNConfig | None = None,
 ) -> dict:
     """The worst margins over poses and sides of each gain group of a set.
 
@@ -302,7 +303,7 @@ def margins(
         phases: fractions of the cycle at which the loops are linearised.
         control_every: physics steps per control update, the command held between.
         delay: transport delay, whole control periods.
-        zn_config: how the other joints are held (`exojax.zn.ZNConfig`'s hold settings).
+        zn_config: how the other joints are held (`exojax.control.rig.ZNConfig`'s hold settings).
 
     Returns:
         {group: {"gain_margin_db", "phase_crossover_hz", "gain_margin_pose",
