@@ -24,10 +24,13 @@ import re
 import numpy as np
 
 from exojax.body import anthropometry
+from exojax.config.checks import cohort_checks as checks  # noqa: F401  (re-exported)
+from exojax.config.schema import FEATURES, MODES, CohortConfig  # noqa: F401  (re-exported)
 from exojax.core import gainset
 
-MODES = ("per_patient", "robust", "schedule")
-FEATURES = ("log_height", "log_mass", "log_period")
+# The cohort's schema (`CohortConfig`, its `MODES` and `FEATURES`) and its checks are part of the
+# run's configuration (`[cohort]`, `exojax.config`), the layer below; they stay reachable here.
+
 REQUIRED_COLUMNS = ("id", "height", "mass")
 OPTIONAL_COLUMNS = ("period", "sides")
 COLUMNS = (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS)
@@ -44,27 +47,6 @@ class CohortError(ValueError):
 
 
 @dataclasses.dataclass(frozen=True)
-class CohortConfig:
-    """`[cohort]`: who is in the cohort, who is held out, and what is tuned for them."""
-
-    file: str = ""  # patients.csv (id, height, mass; optional period, sides); "" = sampled
-    n: int = 6  # sampled patients
-    seed: int = 0  # the sampling's and the split's seed
-    height_range: tuple[float, float] = (1.50, 1.90)  # m
-    bmi_range: tuple[float, float] = (18.5, 30.0)  # kg/m^2
-    mass_max: float = 100.0  # kg
-    period_range: tuple[float, float] = (1.6, 2.6)  # s per gait cycle
-    holdout: float = 0.33  # fraction held out (at least one patient where it is above 0)
-    holdout_file: str = ""  # a second CSV of held-out patients instead of the fraction
-    modes: tuple[str, ...] = MODES
-    robust: str = "mean"  # "mean" | "max" | "cvar" over the training patients
-    alpha: float = 0.1  # CVaR's tail fraction
-    max_error_deg: float = 15.0  # the headline's limit on a held-out patient's max error (deg)
-    duration_s: float = 0.0  # every patient's horizon; 0 = gait cycles x the longest period
-    schedule_features: tuple[str, ...] = FEATURES  # besides the intercept
-
-
-@dataclasses.dataclass(frozen=True)
 class Patient:
     """One patient: an id, a body, and a gait period (None: the config's)."""
 
@@ -76,46 +58,6 @@ class Patient:
 
     def subject(self) -> anthropometry.Subject:
         return anthropometry.Subject(height=self.height, mass=self.mass)
-
-
-def checks(cohort: CohortConfig) -> list[tuple[bool, str]]:
-    """`[cohort]`'s own checks, as `config.validate` runs them: (ok, message) pairs."""
-    (h_lo, h_hi), (b_lo, b_hi), (p_lo, p_hi) = (
-        cohort.height_range,
-        cohort.bmi_range,
-        cohort.period_range,
-    )
-    from exojax.core import risk  # noqa: PLC0415
-
-    return [
-        (cohort.n >= 2, "cohort.n must be at least 2 (one to train on, one to hold out)"),
-        (0 < h_lo <= h_hi, "cohort.height_range must be [low, high] with 0 < low <= high"),
-        (0 < b_lo <= b_hi, "cohort.bmi_range must be [low, high] with 0 < low <= high"),
-        (0 < p_lo <= p_hi, "cohort.period_range must be [low, high] with 0 < low <= high"),
-        (cohort.mass_max > 0, "cohort.mass_max must be positive"),
-        (0 <= cohort.holdout < 1, "cohort.holdout must be within [0, 1)"),
-        (bool(cohort.modes), "cohort.modes must name at least one of " + ", ".join(MODES)),
-        (
-            set(cohort.modes) <= set(MODES),
-            f"cohort.modes must be a subset of {', '.join(MODES)}, got {list(cohort.modes)}",
-        ),
-        (
-            "schedule" not in cohort.modes or "per_patient" in cohort.modes,
-            "cohort.modes: schedule is fitted to the per_patient gains: add per_patient",
-        ),
-        (
-            cohort.robust in risk.AGGREGATES,
-            f"cohort.robust must be one of {', '.join(risk.AGGREGATES)}",
-        ),
-        (0 < cohort.alpha <= 1, "cohort.alpha must be within (0, 1]"),
-        (cohort.max_error_deg > 0, "cohort.max_error_deg must be positive"),
-        (cohort.duration_s >= 0, "cohort.duration_s must be 0 (derived) or positive"),
-        (
-            set(cohort.schedule_features) <= set(FEATURES)
-            and len(set(cohort.schedule_features)) == len(cohort.schedule_features),
-            f"cohort.schedule_features must be distinct names among {', '.join(FEATURES)}",
-        ),
-    ]
 
 
 def _number(where: str, text: str) -> float:
