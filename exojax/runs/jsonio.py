@@ -3,6 +3,7 @@ null), indented, one file at a time."""
 
 from __future__ import annotations
 
+import json
 import math
 import pathlib
 
