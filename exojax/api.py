@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 from exojax import config as cfg
 from exojax.core import gainset
-from exojax.runs import jsonio
+from exojax.runs import gains_files, jsonio
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,6 +144,6 @@ def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "muj
     """
     from exojax import evaluation  # noqa: PLC0415
 
-    gain_set = gainset.coerce(gains)
+    gain_set = gains_files.coerce(gains)
     report, traces = evaluation.simulate(load_config(config), gain_set, backend)
     return Metrics(report, gain_set, traces)

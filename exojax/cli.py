@@ -177,7 +177,7 @@ def _evaluate_config(args, made_for: dict) -> tuple[cfg.Config, dict]:
     its subject and period replaced by the flags', else by those the gains were predicted for.
 
     Args:
-        made_for: `gainset.made_for` of the gains file.
+        made_for: `gains_files.made_for` of the gains file.
 
     Returns:
         The config, and what of `made_for` it took (no flag gave it).
@@ -208,10 +208,10 @@ def evaluate(args) -> int:
     """`exojax evaluate`: re-simulate the gains, write metrics.json and traces.npz; 0, or 1 if it
     diverged."""
     from exojax import api, evaluation  # noqa: PLC0415
-    from exojax.core import gainset  # noqa: PLC0415
+    from exojax.runs import gains_files  # noqa: PLC0415
 
-    gain_set = gainset.load(args.gains)
-    config, taken = _evaluate_config(args, gainset.load_made_for(args.gains))
+    gain_set = gains_files.load(args.gains)
+    config, taken = _evaluate_config(args, gains_files.load_made_for(args.gains))
     make_output_folder(args.out)
     if taken:
         print(_taken_text(taken, args.gains))

@@ -15,7 +15,7 @@ from exojax.control import margins
 from exojax.core import gainset, metrics
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
-from exojax.runs import jsonio
+from exojax.runs import gains_files, jsonio
 
 
 def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict]:
@@ -32,7 +32,7 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         user's "model_file", the stability "margins" per group and their "margin_flags", see
         `exojax.control.margins`) and the traces.
     """
-    gain_set = gainset.coerce(gains)
+    gain_set = gains_files.coerce(gains)
     task = build_task(config)
     if backend == "mjx":
         from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
@@ -67,7 +67,7 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
 
 def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
     """metrics.json (the report and the gains) and traces.npz into `out`."""
-    gain_set = gainset.coerce(gains)
+    gain_set = gains_files.coerce(gains)
     out.mkdir(parents=True, exist_ok=True)
     report = dict(report, gains=gain_set.to_dict())
     # Strict JSON: a non-finite metric of a diverged rollout is null, as in result.json.

@@ -15,6 +15,7 @@ from exojax.cohort import pipeline as cohort
 from exojax.cohort import schedule as cohort_schedule
 from exojax.core import gainset
 from exojax.core.joints import JOINT_KINDS
+from exojax.runs import gains_files
 
 PATIENTS = "id,height,mass,period\na,1.62,58,1.8\nb,1.75,72,2.0\nc,1.86,90,2.2\n"
 HELD = {"d": "id,height,mass\nd,1.70,66\n", "e": "id,height,mass,period\ne,1.80,95,2.4\n"}
@@ -67,7 +68,7 @@ def test_three_modes_write_every_output(first):
     for name in ("schedule.json", "report.md", "gains_vs_subject.png", "heldout_ratio.png"):
         assert (out / name).stat().st_size > 0
     for pid, entry in result["per_patient"].items():
-        gains = gainset.load(out / "patients" / pid / "gains.yaml")
+        gains = gains_files.load(out / "patients" / pid / "gains.yaml")
         assert gains == gainset.from_table(entry["gains"])
     assert "## Headline" in (out / "report.md").read_text()
     assert result["backend"] == "mujoco" and result["wall_s"] > 0
@@ -320,7 +321,7 @@ def test_predict_writes_a_gains_file_evaluate_reads(first, tmp_path, capsys):
     assert cli.main([*argv, "--mass", "66", "--out", str(gains_file)]) == 0
     schedule = json.loads((out / "schedule.json").read_text())
     predicted = cohort_schedule.predict(schedule, 1.7, 66)
-    np.testing.assert_allclose(gainset.load(gains_file).values, predicted)
+    np.testing.assert_allclose(gains_files.load(gains_file).values, predicted)
     assert "warning" not in capsys.readouterr().err
     far = tmp_path / "far.json"
     assert cli.main([*argv, "--mass", "100", "--out", str(far)]) == 0

@@ -9,7 +9,7 @@ import yaml
 from exojax import zn
 from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
-from exojax.runs import run_dir
+from exojax.runs import export, gains_files
 
 SHARED = np.array([[600.0, 300.0, 30.0], [400.0, 200.0, 20.0], [150.0, 60.0, 5.0]])
 SEPARATE = np.concatenate([SHARED, SHARED * 0.5])
@@ -137,7 +137,7 @@ def test_gains_yaml_has_pid_controller_names_and_reads_back(tmp_path, values, si
     back, it is the same gain set."""
     result = _result(values, sides)
     path = tmp_path / "gains.yaml"
-    path.write_text(run_dir.gains_yaml(result))
+    path.write_text(export.gains_yaml(result))
     raw = yaml.safe_load(path.read_text())
     params = raw["pid_controller"]["ros__parameters"]
     assert params["dof_names"] == list(JOINT_NAMES)
@@ -163,7 +163,7 @@ def test_gains_yaml_has_pid_controller_names_and_reads_back(tmp_path, values, si
         "torque_limit_nm": LIMITS,
         "joint_names": {role: role for role in JOINT_NAMES},  # a result that names none
     }
-    assert gainset.load(path) == gainset.from_array(values)
+    assert gains_files.load(path) == gainset.from_array(values)
 
 
 def test_the_former_gains_yaml_still_reads(tmp_path):
@@ -171,12 +171,12 @@ def test_the_former_gains_yaml_still_reads(tmp_path):
     as the shared set it was written from."""
     former = {
         "joint_trajectory_controller": {
-            "ros__parameters": {"gains": gainset.to_ros2(gainset.from_array(SHARED))}
+            "ros__parameters": {"gains": export.to_ros2(gainset.from_array(SHARED))}
         }
     }
     path = tmp_path / "old.yaml"
     path.write_text(yaml.safe_dump(former))
-    assert gainset.load(path) == gainset.from_array(SHARED)
+    assert gains_files.load(path) == gainset.from_array(SHARED)
 
 
 @pytest.mark.parametrize(
@@ -196,7 +196,7 @@ def test_unreadable_files_give_one_line(tmp_path, name, text, message):
     if text is not None:
         path.write_text(text)
     with pytest.raises(gainset.GainsError, match=message) as err:
-        gainset.load(path)
+        gains_files.load(path)
     assert "\n" not in str(err.value) and str(path) in str(err.value)
 
 
@@ -217,19 +217,24 @@ def test_a_bad_value_is_one_line_naming_the_file_and_the_key(tmp_path, name, tex
     path = tmp_path / name
     path.write_text(text)
     with pytest.raises(gainset.GainsError) as err:
-        gainset.load(path)
+        gains_files.load(path)
     message = str(err.value)
     assert "\n" not in message and str(path) in message and key in message
 
 
 def test_coerce_takes_what_a_notebook_holds(tmp_path):
-    """A path, file content, a bare table, an array and a gain set all give the same set."""
+    """A path, file content, a bare table, an array and a gain set all give the same set; only
+    `gains_files` reads a path."""
     expected = gainset.from_array(SEPARATE)
     content = {"gains": expected.to_dict()}
     path = tmp_path / "g.json"
     path.write_text(json.dumps(content))
     for given in (path, str(path), content, expected.to_dict(), SEPARATE, expected):
+        assert gains_files.coerce(given) == expected
+    for given in (content, expected.to_dict(), SEPARATE, expected):
         assert gainset.coerce(given) == expected
+    with pytest.raises(gainset.GainsError, match="gains_files"):  # the pure core reads no file
+        gainset.coerce(path)
 
 
 @pytest.mark.parametrize(
@@ -244,12 +249,12 @@ def test_coerce_takes_what_a_notebook_holds(tmp_path):
 def test_joint_names_that_are_not_strings_are_one_line(tmp_path, names, shown):
     """gains.yaml's exojax.joint_names maps names to names: anything else is one GainsError
     line naming the file and the entry, not a TypeError from a list used as a key."""
-    raw = yaml.safe_load(run_dir.gains_yaml(_result(SHARED)))  # a written file, then spoiled
+    raw = yaml.safe_load(export.gains_yaml(_result(SHARED)))  # a written file, then spoiled
     raw["exojax"]["joint_names"] = names
     path = tmp_path / "gains.yaml"
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(gainset.GainsError) as err:
-        gainset.load(path)
+        gains_files.load(path)
     message = str(err.value)
     assert "\n" not in message and str(path) in message, message
     assert "exojax.joint_names" in message and shown in message, message
@@ -267,19 +272,19 @@ def test_a_predicted_gains_file_says_whom_it_was_predicted_for(tmp_path):
     }
     path = tmp_path / "pred.json"
     path.write_text(json.dumps(predicted))
-    assert gainset.load_made_for(path) == {"height": 1.68, "mass": 61.0, "period": 2.2}
-    assert gainset.load(path) == gainset.from_array(SHARED)
+    assert gains_files.load_made_for(path) == {"height": 1.68, "mass": 61.0, "period": 2.2}
+    assert gains_files.load(path) == gainset.from_array(SHARED)
     metrics = {"gains": gains, "subject": {"height": 1.9, "mass": 100.0}}
-    assert gainset.made_for(metrics) == {}
-    assert gainset.made_for(_result(SHARED)) == {}
+    assert gains_files.made_for(metrics) == {}
+    assert gains_files.made_for(_result(SHARED)) == {}
     yaml_path = tmp_path / "gains.yaml"
-    yaml_path.write_text(run_dir.gains_yaml(_result(SHARED)))
-    assert gainset.load_made_for(yaml_path) == {}
+    yaml_path.write_text(export.gains_yaml(_result(SHARED)))
+    assert gains_files.load_made_for(yaml_path) == {}
     for key, bad in (("period", True), ("period", float("inf")), ("period", -2.0)):
         path.write_text(json.dumps(dict(predicted, **{key: bad})))
         with pytest.raises(gainset.GainsError, match=f"{path}: period must be") as err:
-            gainset.load_made_for(path)
+            gains_files.load_made_for(path)
         assert "\n" not in str(err.value)
     path.write_text(json.dumps(dict(predicted, subject={"height": "tall", "mass": 61})))
     with pytest.raises(gainset.GainsError, match="subject.height must be a number"):
-        gainset.load_made_for(path)
+        gains_files.load_made_for(path)

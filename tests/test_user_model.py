@@ -22,6 +22,7 @@ from exojax.body import model, user_model
 from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
+from exojax.runs import gains_files
 from exojax.tuning import single as tuning
 
 MODELS = pathlib.Path(__file__).resolve().parent / "models"
@@ -132,7 +133,7 @@ def test_users_model_tunes_end_to_end(legs_config, tmp_path):
     text = (tmp_path / "run" / "gains.yaml").read_text()
     pid = yaml.safe_load(text)["pid_controller"]["ros__parameters"]
     assert pid["dof_names"] == list(JOINTS) and set(pid["gains"]) == set(JOINTS)
-    back = gainset.load(tmp_path / "run" / "gains.yaml")
+    back = gains_files.load(tmp_path / "run" / "gains.yaml")
     np.testing.assert_array_equal(back.values, gainset.from_table(result["gains"]).values)
 
 

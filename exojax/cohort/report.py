@@ -14,7 +14,7 @@ from exojax.body import anthropometry
 from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
-from exojax.runs import jsonio, run_dir
+from exojax.runs import export, jsonio
 from exojax.tuning import single as tuning
 
 
@@ -134,7 +134,7 @@ def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, p
     one["controller"] = tuning.controller(cfg.build_task(config))
     jsonio.write_json(folder / "result.json", one)
     jsonio.write_json(folder / "history.json", outcome.history)
-    (folder / "gains.yaml").write_text(run_dir.gains_yaml(one))
+    (folder / "gains.yaml").write_text(export.gains_yaml(one))
 
 
 def _g(value: float) -> str:

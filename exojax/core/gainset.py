@@ -1,20 +1,19 @@
-"""A gain set, and every conversion of one: arrays, per-joint tables, and the files that hold them.
+"""A gain set, and its pure conversions: arrays, per-joint tables and a gains file's content.
 
 A gain set is K groups x (Kp, Ki, Kd): K = 3 joint kinds (hip, knee, ankle; the left and right
 joint of a kind share gains, sides "shared") or K = 6 joints in `exojax.JOINT_NAMES` order (sides
 "separate"). Its table form is the one result.json, zn.json and the gains files of
 `exojax evaluate --gains` hold: `{"hip": {"kp", "ki", "kd"}, ...}` or `{"hip_l": {...}, ...}`.
-gains.yaml holds it in ros2_controllers' `pid_controller` names (`{p, i, d}` per joint; see
-`exojax.runs.run_dir`), and an older gains.yaml in the `joint_trajectory_controller` block.
+gains.yaml, the robot's file in ros2_controllers' `pid_controller` names, is
+`exojax.runs.export`'s; reading a gains file from a path is `exojax.runs.gains_files`'.
 
-Parsing checks every value and raises `GainsError` with one line for the user. Only `load` reads
-a file; everything else is pure.
+Parsing checks every value and raises `GainsError` with one line for the user. Nothing here reads
+a file.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pathlib
 
@@ -23,8 +22,6 @@ import numpy as np
 from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
 
 SIDES = ("shared", "separate")
-# ros2_control's names for Kp, Ki, Kd.
-ROS2_GAIN_NAMES = ("p", "i", "d")
 
 
 class GainsError(ValueError):
@@ -168,156 +165,16 @@ def from_json(raw) -> GainSet:
     return from_table(raw["gains"])
 
 
-def _check_joint_names(names) -> None:
-    """gains.yaml's `exojax.joint_names` (absent, or role -> the robot's joint name), checked
-    before the gains are looked up by its names (a list would be no dictionary key)."""
-    if names is None:
-        return
-    if not isinstance(names, dict):
-        raise GainsError(f"exojax.joint_names must map each joint to its name, got {names!r}")
-    for role, name in names.items():
-        if not isinstance(role, str) or not isinstance(name, str):
-            raise GainsError(
-                f"exojax.joint_names must map names to names (strings), got {role!r}: {name!r}"
-            )
-
-
-def from_yaml(raw) -> GainSet:
-    """A gain set from gains.yaml's content: the `pid_controller` block, else the older
-    `joint_trajectory_controller` one; six joints, collapsed to a shared set where the file's
-    `exojax.sides` says "shared" (or, in the older form, where both sides are equal)."""
-    if not isinstance(raw, dict):
-        raise GainsError("gains.yaml must hold a pid_controller block")
-    for controller in ("pid_controller", "joint_trajectory_controller"):
-        block = raw.get(controller)
-        if isinstance(block, dict):
-            break
-    else:
-        raise GainsError("gains.yaml must hold a pid_controller block")
-    params = block.get("ros__parameters")
-    gains = params.get("gains") if isinstance(params, dict) else None
-    info = raw.get("exojax")
-    names = info.get("joint_names") if isinstance(info, dict) else None
-    _check_joint_names(names)
-    if controller == "pid_controller" and names and isinstance(gains, dict):
-        # pid_controller's gains are keyed by the robot's joint names: back to exojax's roles.
-        gains = {role: gains.get(name) for role, name in names.items()}
-    where = f"{controller}.ros__parameters.gains"
-    if not isinstance(gains, dict) or not any(name in gains for name in JOINT_NAMES):
-        raise GainsError(f"gains.yaml has no {where} per joint ({', '.join(JOINT_NAMES)})")
-    gain_set = from_table(gains, ROS2_GAIN_NAMES, where)
-    sides = info.get("sides") if isinstance(info, dict) else None
-    if sides == "separate":
-        return gain_set
-    left, right = gain_set.values[:3], gain_set.values[3:]
-    return gain_set.as_groups(3) if sides == "shared" or np.array_equal(left, right) else gain_set
-
-
-def to_ros2(gain_set: GainSet) -> dict:
-    """{joint: {"p", "i", "d"}} for the six joints (a shared set on both sides)."""
-    return {
-        joint: dict(zip(ROS2_GAIN_NAMES, map(float, row), strict=True))
-        for joint, row in zip(JOINT_NAMES, gain_set.per_joint(), strict=True)
-    }
-
-
-def made_for(raw) -> dict:
-    """Whom a gains file of `exojax cohort predict` was predicted for: the patient's "subject"
-    {"height", "mass"} and gait "period", which it writes beside the gains and the "schedule".
-
-    Only such a file (one naming its "schedule") is read so: metrics.json also holds a
-    "subject", the one an evaluation simulated, and evaluating it again keeps its --config's.
-
-    Args:
-        raw: the file's content.
-
-    Returns:
-        {"height", "mass", "period"}, those the file holds (m, kg, s); {} for any other file
-        (result.json, metrics.json, a gains.yaml's content).
-
-    Raises:
-        GainsError: one of them that is not a positive finite number.
-    """
-    if not isinstance(raw, dict) or "schedule" not in raw:
-        return {}
-    subject = raw.get("subject", {})
-    if not isinstance(subject, dict):
-        raise GainsError(f'"subject" must be {{"height": m, "mass": kg}}, got {subject!r}')
-    found = {k: _positive(f"subject.{k}", subject[k]) for k in ("height", "mass") if k in subject}
-    if "period" in raw:
-        found["period"] = _positive("period", raw["period"])
-    return found
-
-
-def _positive(where: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise GainsError(f"{where} must be a number, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise GainsError(f"{where} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _content(path: pathlib.Path):
-    """A gains file's parsed content (JSON, or YAML for .yaml and .yml)."""
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise GainsError(f"gains file not found: {path}") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise GainsError(f"cannot read gains file {path}: {err}") from None
-    if _is_yaml(path):
-        import yaml  # noqa: PLC0415  (only a YAML gains file pays for it)
-
-        try:
-            return yaml.safe_load(text)
-        except yaml.YAMLError as err:
-            raise GainsError(f"malformed YAML in {path}: {' '.join(str(err).split())}") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as err:
-        raise GainsError(f"malformed JSON in {path}: {err}") from None
-
-
-def _is_yaml(path: pathlib.Path) -> bool:
-    return path.suffix in (".yaml", ".yml")
-
-
-def load(path: str | pathlib.Path) -> GainSet:
-    """The gain set of a file: JSON (result.json, `{"gains": ...}`) or gains.yaml (.yaml, .yml)."""
-    path = pathlib.Path(path)
-    raw = _content(path)
-    parse = from_yaml if _is_yaml(path) else from_json
-    try:
-        return parse(raw)
-    except GainsError as err:  # the content's error, told with the file it is in
-        raise GainsError(f"{path}: {err}") from None
-
-
-def load_made_for(path: str | pathlib.Path) -> dict:
-    """`made_for` of a gains file: {} for a gains.yaml (ros2's file holds no such keys).
-
-    Raises:
-        GainsError: the file cannot be read, or one of its values is bad (told with the file).
-    """
-    path = pathlib.Path(path)
-    if _is_yaml(path):
-        return {}
-    raw = _content(path)
-    try:
-        return made_for(raw)
-    except GainsError as err:
-        raise GainsError(f"{path}: {err}") from None
-
-
 def coerce(gains) -> GainSet:
-    """A gain set from what a notebook holds: a GainSet, a path, a table or file content (dict),
-    an array (3, 3) or (6, 3), or anything with a `.gains` gain set (a tuning `Result`)."""
+    """A gain set from what a notebook holds: a GainSet, a table or file content (dict), an
+    array (3, 3) or (6, 3), or anything with a `.gains` gain set (a tuning `Result`). A gains
+    file's path is read by `exojax.runs.gains_files.coerce`."""
     if isinstance(gains, GainSet):
         return gains
     if isinstance(getattr(gains, "gains", None), GainSet):
         return gains.gains
     if isinstance(gains, str | pathlib.Path):
-        return load(gains)
+        raise GainsError(f"{gains}: a gains file is read by exojax.runs.gains_files, not here")
     if isinstance(gains, dict):
         return from_json(gains) if "gains" in gains else from_table(gains)
     return from_array(gains)

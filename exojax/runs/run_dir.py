@@ -1,6 +1,6 @@
 """A tune's run directory: the refusals before anything is written, what a run records there, and
-its outputs (result.json, history.json, gains.yaml for ros2_control's pid_controller,
-convergence.png).
+its outputs (result.json, history.json, gains.yaml for ros2_control's pid_controller -- its
+content is `exojax.runs.export`'s -- and convergence.png).
 
 The lifecycle itself (refuse, force, resume, checkpoint) is `exojax.runs.lifecycle.RunDir`'s; this
 module names a tune's files and adds what a tune's resume must match. Every refusal is a
@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import pathlib
 
 from exojax import config as cfg
-from exojax.core import gainset
-from exojax.core.joints import JOINT_NAMES
 from exojax.engines.choice import Choice
-from exojax.runs import jsonio, lifecycle
+from exojax.runs import export, jsonio, lifecycle
 from exojax.runs.lifecycle import (
     RunError as RunError,  # the refusals' type, where callers look for it
 )
@@ -122,95 +119,11 @@ def input_digests(config: cfg.Config) -> dict:
     return {p: hashlib.sha256(pathlib.Path(p).read_bytes()).hexdigest() for p in paths}
 
 
-# ros2_controllers' pid_controller and control_toolbox's PID parameters, as named in
-# https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html and
-# https://control.ros.org/rolling/doc/api/structcontrol__toolbox_1_1AntiWindupStrategy.html
-GAINS_YAML_HEADER = """\
-# PID gains tuned by exojax ({method}, {iterations} iterations x {particles} particles, seed {seed},
-# sides {sides}) and the controller they were tuned in.
-#
-# pid_controller (ros2_controllers; control_toolbox's PID), parameter names from
-#   https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html
-#   gains.<joint>.p, i, d: Kp (N m/rad), Ki (N m/(rad s)), Kd (N m s/rad) on e = q_ref - q (rad);
-#   u_clamp_max/min: the torque limit (N m); antiwindup_strategy: conditional_integration;
-#   i_clamp_max/min: unbounded (exojax's law has no integral clamp).
-#   The derivative is of the position error (reference_and_state_interfaces: [position]).
-# controller_manager.update_rate: 1 / control period (Hz).
-# joint_trajectory_controller.gains: the same p, i, d in the form earlier exojax versions wrote.
-# exojax (keys pid_controller has no name for):
-#   sides: "shared" (left and right of a joint kind tuned as one) or "separate";
-#   control_period_s: the period the loop was tuned at (the controller's: [loop] control_every
-#     physics steps), s;
-#   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
-#   antiwindup: conditional_integration = the integral holds while the output is saturated and
-#     the error drives it further into saturation;
-#   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m;
-#   joint_names: exojax's role (hip_l ... ankle_r) -> the robot's joint, as pid_controller names
-#     it in dof_names and gains (the joint_trajectory_controller block keeps the roles).
-"""
-
-
-def ros2_parameters(result: dict) -> dict:
-    """gains.yaml's content: pid_controller's parameters for the six joints, the controller
-    manager's rate, the former joint_trajectory_controller gains, and exojax's own keys."""
-    gain_set = gainset.from_table(result["gains"])
-    control = result["controller"]
-    limits = control["torque_limit_nm"]
-    # The robot's joint names where its model names them otherwise than exojax's roles.
-    names = control.get("joint_names") or {role: role for role in JOINT_NAMES}
-    pid = {
-        names[joint]: {
-            **gains,
-            "u_clamp_max": limits[joint],
-            "u_clamp_min": -limits[joint],
-            "antiwindup_strategy": "conditional_integration",
-            "i_clamp_max": math.inf,
-            "i_clamp_min": -math.inf,
-        }
-        for joint, gains in gainset.to_ros2(gain_set).items()
-    }
-    return {
-        "controller_manager": {
-            "ros__parameters": {"update_rate": round(1.0 / control["control_period_s"])}
-        },
-        "pid_controller": {
-            "ros__parameters": {
-                "dof_names": [names[role] for role in JOINT_NAMES],
-                "command_interface": "effort",
-                "reference_and_state_interfaces": ["position"],
-                "gains": pid,
-            }
-        },
-        "joint_trajectory_controller": {"ros__parameters": {"gains": gainset.to_ros2(gain_set)}},
-        "exojax": {
-            "sides": gain_set.sides,
-            "control_period_s": control["control_period_s"],
-            "derivative_filter_tau_s": control["derivative_tau_s"],
-            "antiwindup": control["antiwindup"],
-            "torque_limit_nm": dict(limits),
-            "joint_names": dict(names),
-        },
-    }
-
-
-def gains_yaml(result: dict) -> str:
-    """gains.yaml's text: the header that documents it, then `ros2_parameters`."""
-    import yaml  # noqa: PLC0415
-
-    header = GAINS_YAML_HEADER.format(
-        sides=result.get("sides", "shared"), **{k: result[k] for k in _HEADER_KEYS}
-    )
-    return header + yaml.safe_dump(ros2_parameters(result), sort_keys=False)
-
-
-_HEADER_KEYS = ("method", "iterations", "particles", "seed")
-
-
 def write(out: pathlib.Path, result: dict, history: dict) -> None:
     """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
     jsonio.write_json(out / "history.json", history)
     jsonio.write_json(out / "result.json", result)
-    (out / "gains.yaml").write_text(gains_yaml(result))
+    (out / "gains.yaml").write_text(export.gains_yaml(result))
     from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 
     plots.convergence(history, out / "convergence.png")
