@@ -14,7 +14,7 @@ from exojax.body import anthropometry
 from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
-from exojax.runs import export, jsonio
+from exojax.runs import export, jsonio, markdown
 from exojax.tuning import single as tuning
 
 
@@ -142,9 +142,8 @@ def _g(value: float) -> str:
 
 
 def _table(header: list[str], rows: list[list]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
-    return lines + [""]
+    """A table and the blank line after it."""
+    return [*markdown.table(header, rows), ""]
 
 
 def report_md(r: dict, schedule: dict | None) -> str:
@@ -249,9 +248,9 @@ def _schedule_md(schedule: dict) -> list[str]:
             else:
                 loo = schedule["loo_rms_log"][k][g]
                 row.append(", ".join(selected[k][g]) or "geometric mean")
-                row.append("-" if loo is None else f"{loo:.3g}")
+                row.append(markdown.number(loo, "{:.3g}", "-"))
             if honest is not None:
-                row.append("-" if honest[k][g] is None else f"{honest[k][g]:.3g}")
+                row.append(markdown.number(honest[k][g], "{:.3g}", "-"))
             rows.append(row)
     return lines + _table(header, rows)
 

@@ -14,8 +14,8 @@ seed. From those, per method:
   rollouts (particles and the set rolled out together, every iteration), median over seeds;
   and how many runs came within 1 % of the problem's best final total (any method's), with
   their median evaluations;
-- the stability margins (`exojax.control.margins`): the worst gain margin (dB) and phase margin (deg)
-  of each final set, their minimum and median over seeds, and how many sets were flagged;
+- the stability margins (`exojax.control.margins`): the worst gain margin (dB) and phase margin
+  (deg) of each final set, their minimum and median over seeds, and how many sets were flagged;
 - the gains that ended at a bound of the search box (`exojax.optim.search_space.at_bound`);
 - the mean absolute hip error (deg) of the final sets on the C engine, for the paper's claim
   that APSO's is 24 % below PSO's.
@@ -27,12 +27,27 @@ import math
 
 import numpy as np
 
+from exojax.runs import markdown
+
 METHODS = ("zn", "pso", "apso", "spso", "cmaes")
 RUN_METHODS = METHODS[1:]
 LABELS = {"zn": "Z-N", "pso": "PSO", "apso": "APSO", "spso": "SPSO", "cmaes": "CMA-ES"}
 REFERENCE = "apso"
 WITHIN = 0.01  # "within 1 % of the best found"
 PAPER_HIP_IMPROVEMENT_PCT = 24.0  # the paper: APSO's mean hip error 24 % below PSO's
+# report.md's table of a problem: a row per method.
+PROBLEM_COLUMNS = (
+    "method",
+    "total ITAE (mean ± sd)",
+    "p vs APSO",
+    "evals to 1 % (own best)",
+    "within 1 % of best",
+    "worst GM dB (min / median)",
+    "worst PM ° (min / median)",
+    "flagged",
+    "gains at bound (runs)",
+    "mean hip error °",
+)
 
 
 def mean_sd(values) -> dict:
@@ -136,41 +151,38 @@ def claim(methods: dict) -> dict:
 
 
 def _num(value, digits: int = 4) -> str:
-    return "–" if value is None else f"{value:.{digits}g}"
+    return markdown.number(value, f"{{:.{digits}g}}")
 
 
 def _mean_sd(s: dict) -> str:
     if s["mean"] is None:
-        return "–"
+        return markdown.MISSING
     return f"{s['mean']:.4g}" + ("" if s["sd"] is None else f" ± {s['sd']:.2g}")
-
-
-def _p(value) -> str:
-    return "–" if value is None else f"{value:.3g}"
 
 
 def problem_table(summary: dict, seeds: int) -> list[str]:
     """report.md's table of one problem, a row per method."""
-    lines = [
-        "| method | total ITAE (mean ± sd) | p vs APSO | evals to 1 % (own best) "
-        "| within 1 % of best | worst GM dB (min / median) | worst PM ° (min / median) "
-        "| flagged | gains at bound (runs) | mean hip error ° |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    rows = []
     for m in METHODS:
         s = summary["methods"][m]
-        p = "(reference)" if m == REFERENCE else _p(s["p_vs_apso"])
-        within = "–" if m == "zn" else f"{s['within_1pct_of_problem_best']}/{s['runs']}"
+        p = "(reference)" if m == REFERENCE else markdown.number(s["p_vs_apso"], "{:.3g}")
+        zn = m == "zn"
         gm, pm = s["worst_gain_margin_db"], s["worst_phase_margin_deg"]
-        lines.append(
-            f"| {LABELS[m]} | {_mean_sd(s['total_itae'])} | {p} "
-            f"| {'–' if m == 'zn' else _num(s['evaluations_to_1pct_own_best'])} | {within} "
-            f"| {_num(gm['min'], 3)} / {_num(gm['median'], 3)} "
-            f"| {_num(pm['min'], 3)} / {_num(pm['median'], 3)} "
-            f"| {s['margin_flagged']}/{s['runs']} | {s['at_bound']} ({s['runs_at_bound']}) "
-            f"| {_mean_sd(s['mean_hip_error_deg'])} |"
+        rows.append(
+            [
+                LABELS[m],
+                _mean_sd(s["total_itae"]),
+                p,
+                markdown.MISSING if zn else _num(s["evaluations_to_1pct_own_best"]),
+                markdown.MISSING if zn else f"{s['within_1pct_of_problem_best']}/{s['runs']}",
+                f"{_num(gm['min'], 3)} / {_num(gm['median'], 3)}",
+                f"{_num(pm['min'], 3)} / {_num(pm['median'], 3)}",
+                f"{s['margin_flagged']}/{s['runs']}",
+                f"{s['at_bound']} ({s['runs_at_bound']})",
+                _mean_sd(s["mean_hip_error_deg"]),
+            ]
         )
-    return lines
+    return markdown.table(PROBLEM_COLUMNS, rows)
 
 
 def claim_line(c: dict) -> str:
@@ -212,8 +224,8 @@ def report_markdown(results: dict) -> str:
         "every seed). Evaluations to 1 %: rollouts until a run's best set rolled out together "
         "came within 1 % of its own last (median over seeds); within 1 % of best: runs whose "
         "final total came within 1 % of the problem's best. Margins: each final set's worst "
-        "gain and phase margin over its joints (`exojax.control.margins`), flagged below 6 dB or 30°. "
-        "Hip error: mean |error| on the C engine over the run's horizon.",
+        "gain and phase margin over its joints (`exojax.control.margins`), flagged below 6 dB or "
+        "30°. Hip error: mean |error| on the C engine over the run's horizon.",
         "",
     ]
     if results.get("caveat"):

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from exojax.core.joints import JOINT_KINDS  # the package alone: no MuJoCo before MUJOCO_GL is set
+from exojax.runs import markdown
+from exojax.runs.markdown import pm as _pm
 
 METHODS = ("zn", "pso", "apso")
 LABELS = {"zn": "Z-N", "pso": "PSO", "apso": "APSO"}
@@ -141,12 +143,12 @@ def margin_stats(values) -> dict:
 
 def margins_summary(methods: dict) -> dict:
     """Per method, over its final sets (one a seed; Z-N's one): each group's worst gain and
-    phase margin as `margin_stats`, how many sets were flagged (`exojax.control.margins.flags`: unstable,
-    or a margin below its floor) and how many had gains at a bound of the search box.
+    phase margin as `margin_stats`, how many sets were flagged (`exojax.control.margins.flags`:
+    unstable, or a margin below its floor) and how many had gains at a bound of the search box.
 
     Args:
-        methods: {method: [run entry]}, each with "margins" (`exojax.control.margins.margins`' dict),
-            "margin_flags" (its lines) and, for the swarms, "at_bound" ([group, gain] pairs).
+        methods: {method: [run entry]}, each with "margins" (`exojax.control.margins.margins`'
+            dict), "margin_flags" (its lines) and, for the swarms, "at_bound" ([group, gain] pairs).
 
     Returns:
         {method: {"margins": {group: {"gain_margin_db", "phase_margin_deg"}}, "sets",
@@ -198,10 +200,6 @@ def verdict(summary: dict) -> list[str]:
 # report.md, one section per function, each a list of lines.
 
 
-def _pm(stat: dict, fmt: str) -> str:
-    return f"{fmt.format(stat['mean'])} ± {fmt.format(stat['sd'])}"
-
-
 def _tunes_wall(wall: dict, runs: int) -> str:
     """The tunes' seconds: those of their one batch (every method and seed iterated together,
     one engine call per iteration), or, in a comparison whose tunes ran one by one, each's."""
@@ -241,8 +239,8 @@ def _table_head(title: str, second: str, cols: str) -> list[str]:
         "",
         f"## {title}",
         "",
-        f"| joint | {second} | {cols} |",
-        "|---|---|" + "---|" * len(METHODS),
+        markdown.row(["joint", second, cols]),
+        markdown.rule(2 + len(METHODS)),
     ]
 
 
@@ -250,8 +248,9 @@ def _table3(agg: dict, cols: str, names) -> list[str]:
     out = _table_head("Table 3: PID gains", "gain", cols)
     for k in names:
         for g, name in GAIN_ROWS:
-            row = " | ".join(_pm(agg[m]["gains"][k][g], "{:.4g}") for m in METHODS)
-            out.append(f"| {k} | {name} | {row} |")
+            out.append(
+                markdown.row([k, name, *(_pm(agg[m]["gains"][k][g], "{:.4g}") for m in METHODS)])
+            )
     return out
 
 
@@ -259,18 +258,14 @@ def _table5(agg: dict, cols: str, names) -> list[str]:
     out = _table_head("Table 5: tracking on the C engine", "metric", cols)
     for k in names:
         for key, name, fmt in TABLE5:
-            row = " | ".join(_pm(agg[m]["metrics"][key][k], fmt) for m in METHODS)
-            out.append(f"| {k} | {name} | {row} |")
-    out.append(
-        "| all | ITAE total (rad·s²) | "
-        + " | ".join(_pm(agg[m]["metrics"]["itae"]["total"], "{:.4g}") for m in METHODS)
-        + " |"
-    )
+            out.append(
+                markdown.row([k, name, *(_pm(agg[m]["metrics"][key][k], fmt) for m in METHODS)])
+            )
+    total = (_pm(agg[m]["metrics"]["itae"]["total"], "{:.4g}") for m in METHODS)
+    out.append(markdown.row(["all", "ITAE total (rad·s²)", *total]))
     for stat in ("max", "mean"):
-        row = " | ".join(
-            _pm(agg[m]["metrics"]["ankle_point_error_m"][stat], "{:.4f}") for m in METHODS
-        )
-        out.append(f"| ankles | {stat} ankle point error (m) | {row} |")
+        cells = (_pm(agg[m]["metrics"]["ankle_point_error_m"][stat], "{:.4f}") for m in METHODS)
+        out.append(markdown.row(["ankles", f"{stat} ankle point error (m)", *cells]))
     return out
 
 
@@ -284,16 +279,32 @@ def _improvement(results: dict) -> list[str]:
         "From the means over seeds: 100 (base − APSO) / base. The paper reports 24 % over PSO and "
         "48 % over Z-N at the hip. Paired: per seed, APSO against PSO from the same start.",
         "",
-        "| joint | over PSO | over Z-N | paired over PSO | seeds APSO < PSO | seeds APSO < Z-N |",
-        "|---|---|---|---|---|---|",
+        *markdown.table(
+            [
+                "joint",
+                "over PSO",
+                "over Z-N",
+                "paired over PSO",
+                "seeds APSO < PSO",
+                "seeds APSO < Z-N",
+            ],
+            [],
+        ),
     ]
     for k in names_of(results["summary"]):
         paired = impr["apso_vs_pso_paired"].get(k)
-        paired_text = _pm(paired, "{:.1f}") + " %" if paired else "–"
+        paired_text = _pm(paired, "{:.1f}") + " %" if paired else markdown.MISSING
         out.append(
-            f"| {k} | {impr['apso_vs_pso'][k]:.1f} % | {impr['apso_vs_zn'][k]:.1f} % | "
-            f"{paired_text} | {impr['apso_below_pso_seeds'][k]}/{k_seeds} | "
-            f"{impr['apso_below_zn_seeds'][k]}/{k_seeds} |"
+            markdown.row(
+                [
+                    k,
+                    f"{impr['apso_vs_pso'][k]:.1f} %",
+                    f"{impr['apso_vs_zn'][k]:.1f} %",
+                    paired_text,
+                    f"{impr['apso_below_pso_seeds'][k]}/{k_seeds}",
+                    f"{impr['apso_below_zn_seeds'][k]}/{k_seeds}",
+                ]
+            )
         )
     out += ["", "Is APSO's mean error at or below PSO's and Z-N's?", ""]
     out += verdict(results["summary"])
@@ -322,8 +333,9 @@ def _swarm_best(results: dict, agg: dict) -> list[str]:
         "the swarms' final bests together and the best set rolled out together during the run. "
         "A gap shows the joints' coupling.",
         "",
-        "| joint | PSO swarm best | PSO final set | APSO swarm best | APSO final set |",
-        "|---|---|---|---|---|",
+        *markdown.table(
+            ["joint", "PSO swarm best", "PSO final set", "APSO swarm best", "APSO final set"], []
+        ),
     ]
     for k in names_of(results["summary"]):
         cells = []
@@ -332,9 +344,9 @@ def _swarm_best(results: dict, agg: dict) -> list[str]:
             if all(k in r.get("swarm_best_itae", {}) for r in runs):
                 cells.append(_pm(stats([r["swarm_best_itae"][k] for r in runs]), "{:.4g}"))
             else:
-                cells.append("–")
+                cells.append(markdown.MISSING)
             cells.append(_pm(agg[m]["metrics"]["itae"][k], "{:.4g}"))
-        out.append(f"| {k} | {' | '.join(cells)} |")
+        out.append(markdown.row([k, *cells]))
     return out
 
 
@@ -361,10 +373,10 @@ def _margins(results: dict) -> list[str]:
     out = _table_head("Stability margins", "margin", " | ".join(LABELS[m] for m in METHODS))
     out[3:3] = [
         "Each final set's loops linearised at poses of the gait cycle in the tuned loop "
-        "(`exojax.control.margins`): per row the worst over the poses and the row's joints, then mean "
-        "± sd over seeds (Z-N is one set). ∞: no crossing limits that margin; an unstable "
-        "loop's gain margin is its crossing nearest 0 dB, signed. A set is flagged where a "
-        f"loop is unstable, or a margin is below {gm_floor:g} dB or {pm_floor:g}°.",
+        "(`exojax.control.margins`): per row the worst over the poses and the row's joints, "
+        "then mean ± sd over seeds (Z-N is one set). ∞: no crossing limits that margin; an "
+        "unstable loop's gain margin is its crossing nearest 0 dB, signed. A set is flagged "
+        f"where a loop is unstable, or a margin is below {gm_floor:g} dB or {pm_floor:g}°.",
         "",
     ]
     for k in found["zn"]["margins"]:
@@ -372,17 +384,17 @@ def _margins(results: dict) -> list[str]:
             ("gain_margin_db", "worst gain margin (dB)", "{:.1f}"),
             ("phase_margin_deg", "worst phase margin (°)", "{:.1f}"),
         ):
-            row = " | ".join(_margin_cell(found[m]["margins"][k][key], fmt) for m in METHODS)
-            out.append(f"| {k} | {label} | {row} |")
-    row = " | ".join(f"{found[m]['flagged']}/{found[m]['sets']}" for m in METHODS)
-    out.append(f"| all | sets flagged | {row} |")
+            cells = (_margin_cell(found[m]["margins"][k][key], fmt) for m in METHODS)
+            out.append(markdown.row([k, label, *cells]))
+    flags = (f"{found[m]['flagged']}/{found[m]['sets']}" for m in METHODS)
+    out.append(markdown.row(["all", "sets flagged", *flags]))
     cells = [
-        "–"
+        markdown.MISSING
         if found[m]["at_bound_sets"] is None
         else f"{found[m]['at_bound_gains']} gains in {found[m]['at_bound_sets']}/{found[m]['sets']}"
         for m in METHODS
     ]
-    out.append(f"| all | at a bound of the search box | {' | '.join(cells)} |")
+    out.append(markdown.row(["all", "at a bound of the search box", *cells]))
     flagged = [
         f"- {_set_name(m, r['seed'])}: {line}"
         for m in METHODS
