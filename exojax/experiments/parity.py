@@ -19,7 +19,8 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax.engines.mujoco import rollout as rollout_mujoco
-from exojax.experiments.bench import impl_argument, option_argument, particle_gains, set_options
+from exojax.experiments.bench.measure import particle_gains
+from exojax.experiments.bench.options import impl_argument, option_argument, set_options
 from exojax.runs import lifecycle
 from exojax.runs.args import OneLineParser, check_output_file, int_at_least, positive_int
 

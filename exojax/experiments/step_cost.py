@@ -20,7 +20,7 @@ import re
 import sys
 
 from exojax import config as cfg
-from exojax.experiments.bench import impl_argument
+from exojax.experiments.bench.options import impl_argument
 from exojax.runs import lifecycle
 from exojax.runs.args import OneLineParser, check_output_file, positive_int
 

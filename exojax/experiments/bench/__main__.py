@@ -1,0 +1,7 @@
+"""`python -m exojax.experiments.bench`: the benchmark's command line."""
+
+import sys
+
+from exojax.experiments.bench.cli import main
+
+sys.exit(main())
