@@ -9,7 +9,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from exojax import cli, config
-from exojax.body import gait_file, model, trajectory
+from exojax.body import addresses, gait_file, model, trajectory
 from exojax.body.gait_file import GaitError
 from exojax.engines.mujoco import rollout as rollout_mujoco
 
@@ -50,7 +50,7 @@ def write(tmp_path):
 @pytest.fixture(scope="module")
 def ranges():
     mj_model = model.load_model()
-    return mj_model.jnt_range[model.addresses(mj_model).joint]
+    return mj_model.jnt_range[addresses.addresses(mj_model).joint]
 
 
 def _refused(path, match, ranges=None):

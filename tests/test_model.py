@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from exojax import config as cfg
-from exojax.body import gait_file, model, task, trajectory
+from exojax.body import addresses, gait_file, model, task, trajectory
 from exojax.body.anthropometry import Subject
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
@@ -171,7 +171,7 @@ def test_build_spec_reproduces_the_xml(mj_model):
 
 def test_six_joints_with_torque_actuators(mj_model):
     """The six sagittal hinges exist, each driven by a same-named, limited, lagged torque motor."""
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     expected_limit = {"hip": 100.0, "knee": 100.0, "ankle": 60.0}
     for i, name in enumerate(JOINT_NAMES):
         j = _id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, name)
@@ -210,7 +210,7 @@ def test_only_foot_spheres_touch_the_floor(mj_model, cycle_task):
     # the sphere pairs report contacts.
     mj_data = mujoco.MjData(mj_model)
     mj_data.qpos[:] = cycle_task.qpos0
-    mj_data.qpos[model.addresses(mj_model).trunk_z_qpos] -= 0.3
+    mj_data.qpos[addresses.addresses(mj_model).trunk_z_qpos] -= 0.3
     mujoco.mj_forward(mj_model, mj_data)
     found = {(int(c.geom1), int(c.geom2)) for c in mj_data.contact[: mj_data.ncon]}
     assert found == {(floor, g) for g in spheres}
@@ -268,7 +268,7 @@ def test_model_lacking_a_joint_raises_model_error(edit, mj_model):
     """A model without the six hinge joints and their actuators raises exojax.model.ModelError."""
     broken = _without(edit)
     with pytest.raises(model.ModelError):
-        model.addresses(broken)
+        addresses.addresses(broken)
     with pytest.raises(model.ModelError):
         task.make_task(broken, steps=2)
     assert issubclass(model.ModelError, ValueError)
@@ -280,8 +280,8 @@ def test_initial_state_keeps_every_foot_sphere_clear_of_the_floor(mj_model, phas
     q = trajectory.cycle_angles(
         np.array([phase]), gait_file.cycle_for(trajectory.default_gait_config())
     )[0]
-    qpos, qvel = model.initial_state(mj_model, q)
-    adr = model.addresses(mj_model)
+    qpos, qvel = addresses.initial_state(mj_model, q)
+    adr = addresses.addresses(mj_model)
     np.testing.assert_array_equal(qpos[adr.qpos], q)
     np.testing.assert_array_equal(qvel, 0.0)
     mj_data = mujoco.MjData(mj_model)
@@ -303,14 +303,14 @@ def test_initial_state_keeps_every_foot_sphere_clear_of_the_floor(mj_model, phas
 def test_an_actuator_named_otherwise_is_found_as_its_joints_only_one(mj_model):
     """An actuator not named like its joint is still found when it is the joint's only one."""
     renamed = _without(lambda s: setattr(s.actuator("ankle_l"), "name", "ankle_left"))
-    adr = model.addresses(renamed)
+    adr = addresses.addresses(renamed)
     assert renamed.actuator(adr.actuator[2]).name == "ankle_left"
-    np.testing.assert_array_equal(adr.torque_limit, model.addresses(mj_model).torque_limit)
+    np.testing.assert_array_equal(adr.torque_limit, addresses.addresses(mj_model).torque_limit)
 
 
 def test_addresses_find_the_foot_spheres_from_the_contact_pairs(mj_model):
     """The floor pairs are the four <pair>s (floor, sphere); no geom is looked up by name."""
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     floor = _geom(mj_model, "floor")
     spheres = [_geom(mj_model, f"{part}_{s}") for s in "lr" for part in ("heel", "toe")]
     np.testing.assert_array_equal(adr.contact_geoms, sorted(spheres))

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from exojax.body import model, task
+from exojax.body import addresses, model, task
 from exojax.core import metrics
 from exojax.engines.mjx import rollout as rollout_mjx
 from exojax.engines.mujoco import rollout as rollout_mujoco
@@ -59,7 +59,7 @@ def _replay(mj_model, trace, actuator):
     mj_data.qpos[:] = trace["qpos0"]
     mj_data.qvel[:] = trace["qvel0"]
     mj_data.act[:] = 0.0
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     q, ncon = np.zeros_like(trace["q"]), np.zeros(len(trace["q"]), dtype=int)
     for k, u in enumerate(trace["ctrl"]):
         q[k] = mj_data.qpos[adr.qpos]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from exojax.body import gait_file, model, trajectory
+from exojax.body import addresses, gait_file, model, trajectory
 
 GAIT = trajectory.default_gait_config()
 CYCLE = gait_file.cycle_for(GAIT)
@@ -174,7 +174,7 @@ def test_swing_toe_clears_the_floor_in_mid_swing_on_the_model():
     cycle (models/README.md, Reference gait)."""
     mj_model = model.load_model()
     mj_data = mujoco.MjData(mj_model)
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     phase = np.linspace(0.0, 1.0, 500, endpoint=False)
     heights = []
     for q in trajectory.cycle_angles(phase, CYCLE):

@@ -18,7 +18,7 @@ import yaml
 
 from exojax import cli
 from exojax import config as cfg
-from exojax.body import model, user_model
+from exojax.body import addresses, model, user_model
 from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
@@ -83,7 +83,7 @@ def test_the_mapping_travels_with_the_compiled_model(legs_task):
     """A copy of the model, looked up with no mapping, finds the same joints (as Z-N does)."""
     import copy  # noqa: PLC0415
 
-    adr = model.addresses(copy.copy(legs_task.mj_model))
+    adr = addresses.addresses(copy.copy(legs_task.mj_model))
     np.testing.assert_array_equal(adr.joint, legs_task.adr.joint)
     np.testing.assert_array_equal(adr.actuator, legs_task.adr.actuator)
 
@@ -97,7 +97,7 @@ def test_a_model_without_the_support_starts_as_its_file_places_it(legs_task):
     d = mujoco.MjData(m)
     d.qpos[:] = legs_task.qpos0
     mujoco.mj_kinematics(m, d)
-    assert model.floor_clearance(m, d, legs_task.adr)[0] > 0.1
+    assert addresses.floor_clearance(m, d, legs_task.adr)[0] > 0.1
 
 
 def test_the_ankle_point_is_the_users_ankle_joint(legs_task):

@@ -15,7 +15,7 @@ import pytest
 
 from exojax import config as cfg
 from exojax import zn
-from exojax.body import anthropometry, model, task
+from exojax.body import addresses, anthropometry, model, task
 from exojax.control import linear_loop
 from exojax.core.joints import JOINT_KINDS
 from exojax.engines.mujoco import native
@@ -260,7 +260,7 @@ def test_loop_model_holds_the_start_against_gravity(mj_model):
 
 def test_loop_model_refuses_an_actuator_off_its_joint(mj_model):
     """A rig whose actuator drives another joint than the tested one is refused in one line."""
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     rig = zn.plan(mj_model, "hip", zn.default_zn_config()).rig
     with pytest.raises(zn.ZNError, match="'knee_l' does not drive joint 'hip_l'"):
         zn.loop_model(mj_model, rig._replace(actuators=adr.actuator[[1, 3]]))
@@ -269,8 +269,8 @@ def test_loop_model_refuses_an_actuator_off_its_joint(mj_model):
 def test_plan_derives_pose_holds_ladder_and_length_from_the_model(mj_model):
     """By default every setting comes from the model: mid-range pose, holds at 100 rad/s and
     damping ratio 0.7 on each held joint's inertia there, rungs of 0.08 b/tau, eight estimated
-    periods 2 pi sqrt(J tau / b); the rig addresses the joints through model.Addresses."""
-    adr = model.addresses(mj_model)
+    periods 2 pi sqrt(J tau / b); the rig addresses the joints through addresses.Addresses."""
+    adr = addresses.addresses(mj_model)
     config = zn.default_zn_config()
     lo, hi = mj_model.jnt_range[adr.joint].T
     pose = zn.zn_pose(mj_model, adr, config)
@@ -302,7 +302,7 @@ def test_plan_takes_given_settings_as_they_are(mj_model):
         hold_kp=(45000.0, 8600.0, 520.0),
         hold_kd=(630.0, 120.0, 7.3),
     )
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     test = zn.plan(mj_model, "knee", config, adr)
     np.testing.assert_allclose(test.rig.qpos0[adr.qpos], [0.2, 0.4, 0.0] * 2)
     assert (test.kp_start, test.kp_step, test.duration) == (15.0, 16.0, 6.0)

@@ -22,7 +22,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from exojax.body import gait_file, model, trajectory
+from exojax.body import addresses, gait_file, model, trajectory
 from exojax.core import loop as control_loop
 from exojax.core import metrics
 
@@ -58,7 +58,7 @@ def default_control_config() -> ControlConfig:
 @dataclasses.dataclass(frozen=True, eq=False)
 class Task:
     mj_model: mujoco.MjModel
-    adr: model.Addresses
+    adr: addresses.Addresses
     qref: np.ndarray  # (T, 6) rad
     qpos0: np.ndarray  # (nq,)
     qvel0: np.ndarray  # (nv,)
@@ -119,7 +119,7 @@ def make_task(
     if loop.timestep and loop.timestep != mj_model.opt.timestep:
         mj_model = copy.copy(mj_model)
         mj_model.opt.timestep = loop.timestep
-    adr = model.addresses(mj_model)
+    adr = addresses.addresses(mj_model)
     # A joint without limits has range (0, 0) in MuJoCo: it bounds nothing.
     limited = mj_model.jnt_limited[adr.joint].astype(bool)[:, None]
     ranges = np.where(limited, mj_model.jnt_range[adr.joint], [-np.inf, np.inf])
@@ -128,21 +128,21 @@ def make_task(
     else:
         gait_file.check_ranges(cycle, ranges, "the gait cycle")
     qref = trajectory.reference_table(gait, cycle, mj_model.opt.timestep, steps)
-    qpos0, qvel0 = model.initial_state(mj_model, qref[0])
+    qpos0, qvel0 = addresses.initial_state(mj_model, qref[0])
     _check_clear_of_floor(mj_model, adr, qpos0)
     control = control or default_control_config()
     return Task(mj_model, adr, qref, qpos0, qvel0, control, loop)
 
 
-def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: model.Addresses, qpos0) -> None:
+def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: addresses.Addresses, qpos0) -> None:
     if not len(adr.floor_pairs):
         return
     mj_data = mujoco.MjData(mj_model)
     mj_data.qpos[:] = qpos0
     mujoco.mj_kinematics(mj_model, mj_data)
-    dist, geom = model.floor_clearance(mj_model, mj_data, adr)
+    dist, geom = addresses.floor_clearance(mj_model, mj_data, adr)
     if dist < 0:
-        name = model.name_of(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom)
+        name = addresses.name_of(mj_model, mujoco.mjtObj.mjOBJ_GEOM, geom)
         raise model.ModelError(
             f"at the gait's first pose geom {name!r} starts {-dist * 1e3:.1f} mm inside the "
             "floor: place the model higher in its file"

@@ -2,13 +2,13 @@
 
 The file is used as written: `[subject]` and `[exo]` scale only the built-in model. Its joints
 and actuators are mapped to exojax's six roles (`model.ModelSource`); the mapping is recorded in
-the compiled model, so `model.addresses` finds them wherever the model goes. Each check below
+the compiled model, so `addresses.addresses` finds them wherever the model goes. Each check below
 ends in one `model.ModelError` line that names the file and the key at fault:
 
 - the file is missing, does not parse or does not compile (MuJoCo's message, one line);
 - a role is not mapped, its joint is missing or not a hinge; its actuator is missing, does not
   drive that joint, is not a torque motor (gear 1, gain 1, no bias, at most a first-order lag)
-  or has no symmetric torque limit (`model.addresses`);
+  or has no symmetric torque limit (`addresses.addresses`);
 - a free-floating trunk falls: a free joint on the root body that carries the legs, and that
   body dropping more than `FALL_M` in `DROP_S` of passive simulation from the file's initial
   pose, with no torque and with contacts off. A weld or connect to the world, a tendon, a
@@ -27,7 +27,7 @@ import pathlib
 import mujoco
 import numpy as np
 
-from exojax.body import model
+from exojax.body import addresses, model
 
 DROP_S = 0.5  # s of passive simulation; free fall covers 1.2 m in it
 FALL_M = 0.05  # m: a held trunk sags millimetres (soft constraints), a falling one far more
@@ -63,13 +63,13 @@ def load_source(source: model.ModelSource) -> mujoco.MjModel:
         spec = mujoco.MjSpec.from_file(path)
     except ValueError as err:
         raise _fail(path, f"model.file does not parse: {_one_line(err)}") from None
-    model.record_roles(spec, source)
+    addresses.record_roles(spec, source)
     try:
         mj_model = model.compile_spec(spec)
     except ValueError as err:
         raise _fail(path, f"model.file does not compile: {_one_line(err)}") from None
     try:
-        adr = model.addresses(mj_model)
+        adr = addresses.addresses(mj_model)
     except model.ModelError as err:
         raise _fail(path, str(err)) from None
     if (message := falling_trunk(mj_model, adr)) is not None:
@@ -77,7 +77,7 @@ def load_source(source: model.ModelSource) -> mujoco.MjModel:
     return mj_model
 
 
-def root_bodies(mj_model: mujoco.MjModel, adr: model.Addresses) -> list[int]:
+def root_bodies(mj_model: mujoco.MjModel, adr: addresses.Addresses) -> list[int]:
     """The bodies, children of the world, whose subtrees hold the six joints."""
     roots = set()
     for j in adr.joint:
@@ -88,7 +88,7 @@ def root_bodies(mj_model: mujoco.MjModel, adr: model.Addresses) -> list[int]:
     return sorted(roots)
 
 
-def falling_trunk(mj_model: mujoco.MjModel, adr: model.Addresses) -> str | None:
+def falling_trunk(mj_model: mujoco.MjModel, adr: addresses.Addresses) -> str | None:
     """Why the model's free-floating trunk will fall, or None where nothing floats or it is held.
 
     A root body with a free joint is simulated for `DROP_S` from qpos0 with every ctrl at 0
@@ -116,7 +116,7 @@ def falling_trunk(mj_model: mujoco.MjModel, adr: model.Addresses) -> str | None:
     if np.all(np.isfinite(drop)) and drop.max() <= FALL_M:
         return None
     i = int(np.nanargmax(np.where(np.isfinite(drop), drop, np.inf)))
-    name = model.name_of(mj_model, mujoco.mjtObj.mjOBJ_BODY, free[i])
+    name = addresses.name_of(mj_model, mujoco.mjtObj.mjOBJ_BODY, free[i])
     fell = f"falls {drop[i]:.2f} m" if np.isfinite(drop[i]) else "blows up"
     return (
         f"the trunk {name!r} floats on a free joint and {fell} in {DROP_S:g} s with no torque "

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 from mujoco import batch
 
-from exojax.body import model
+from exojax.body import addresses
 from exojax.core import pid
 from exojax.core.joints import JOINT_KINDS
 
@@ -99,7 +99,7 @@ def joint_name(mj_model: mujoco.MjModel, j: int) -> str:
 class Rig(NamedTuple):
     """One Z-N test on a model: the joints under the P loop, the joints held, and the start.
 
-    Ids index the model's joints and actuators (as `model.Addresses` holds them), so that the
+    Ids index the model's joints and actuators (as `addresses.Addresses` holds them), so that the
     test does not depend on what a model calls its joints.
     """
 
@@ -206,7 +206,7 @@ def joint_loop(mj_model: mujoco.MjModel, rig: Rig, step: float, duration: float)
         mj_model=m,
         qadr=qadr,
         actuators=np.asarray(rig.actuators),
-        limit=np.array([model.torque_limit(m, a) for a in rig.actuators]),
+        limit=np.array([addresses.torque_limit(m, a) for a in rig.actuators]),
         qref=qref,
         qpos0=rig.qpos0,
         channels=rig.channels,
@@ -279,7 +279,7 @@ def loop_simulate(loop: JointLoop) -> Simulate:
     return simulate
 
 
-def zn_pose(mj_model: mujoco.MjModel, adr: model.Addresses, config: ZNConfig) -> np.ndarray:
+def zn_pose(mj_model: mujoco.MjModel, adr: addresses.Addresses, config: ZNConfig) -> np.ndarray:
     """The six joints' angles (6,), rad, during the test: `config.pose` per kind, or each
     joint `config.pose_fraction` of the way through its range (its qpos0 if it has none).
 
@@ -345,7 +345,7 @@ def actuator_lag(mj_model: mujoco.MjModel, actuators: np.ndarray) -> np.ndarray:
 
 def make_rig(
     mj_model: mujoco.MjModel,
-    adr: model.Addresses,
+    adr: addresses.Addresses,
     tested: np.ndarray,
     pose: np.ndarray,
     config: ZNConfig,
@@ -366,7 +366,7 @@ def make_rig(
     """
     tested = np.asarray(tested)
     held = np.array([r for r in range(6) if r not in set(tested.tolist())])
-    qpos0, _ = model.initial_state(mj_model, pose)
+    qpos0, _ = addresses.initial_state(mj_model, pose)
     inertia = joint_inertia(mj_model, qpos0, adr.qvel)
     damping = mj_model.dof_damping[adr.qvel]
     hold_kp, hold_kd = holding_pd(

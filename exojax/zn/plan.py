@@ -12,7 +12,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from exojax.body import model
+from exojax.body import addresses
 from exojax.control.rig import (
     Rig,
     Simulate,
@@ -41,7 +41,7 @@ def plan(
     mj_model: mujoco.MjModel,
     kind: str,
     config: ZNConfig,
-    adr: model.Addresses | None = None,
+    adr: addresses.Addresses | None = None,
 ) -> ZNTest:
     """The Z-N test of one joint kind on the exoskeleton, every setting derived from the model.
 
@@ -66,7 +66,7 @@ def plan(
         ZNError: a given pose outside a joint's range, or a ladder or duration to derive for a
             joint without damping or an actuator without a lag.
     """
-    adr = adr or model.addresses(mj_model)
+    adr = adr or addresses.addresses(mj_model)
     i = JOINT_KINDS.index(kind)
     tested = np.array([i, i + 3])
     pose = zn_pose(mj_model, adr, config)
@@ -98,7 +98,7 @@ def make_p_loop(
     mj_model: mujoco.MjModel,
     kind: str,
     config: ZNConfig,
-    adr: model.Addresses | None = None,
+    adr: addresses.Addresses | None = None,
 ) -> Simulate:
     """`simulate` for the exoskeleton's `kind` loop as `plan` derives it: traces (n, 2, T)."""
     test = plan(mj_model, kind, config, adr)
@@ -108,7 +108,7 @@ def make_p_loop(
 def plans(
     mj_model: mujoco.MjModel,
     config: ZNConfig,
-    adr: model.Addresses | None = None,
+    adr: addresses.Addresses | None = None,
 ) -> dict[str, ZNTest]:
     """Every joint kind's test, {"hip": ZNTest, ...}: in milliseconds, with no simulation, so
     that a caller can check the settings against the model before anything runs or is written.
@@ -116,5 +116,5 @@ def plans(
     Raises:
         ZNError: as `plan`.
     """
-    adr = adr or model.addresses(mj_model)
+    adr = adr or addresses.addresses(mj_model)
     return {kind: plan(mj_model, kind, config, adr) for kind in JOINT_KINDS}

@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
-from exojax.body import model
+from exojax.body import addresses
 from exojax.control.rig import (
     JointLoop,
     ZNConfig,
@@ -35,7 +35,7 @@ def _kind_result(ku: float, tu: float) -> dict:
 def run_zn(
     mj_model: mujoco.MjModel,
     config: ZNConfig | None = None,
-    adr: model.Addresses | None = None,
+    adr: addresses.Addresses | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
 ) -> dict:
     """Ku, Tu and Z-N gains of every joint kind: {"hip": {"ku", "tu", "kp", "ki", "kd"}, ...}.
@@ -123,7 +123,7 @@ def _simulate_together(call: list[_Slot]) -> None:
 def run_zn_many(
     mj_models: Sequence[mujoco.MjModel],
     config: ZNConfig | None = None,
-    adrs: Sequence[model.Addresses | None] | None = None,
+    adrs: Sequence[addresses.Addresses | None] | None = None,
     progress: Callable[[int, int, dict], None] | None = None,
     *,
     kind_progress: Callable[[int, int, int, dict], None] | None = None,
