@@ -7,8 +7,8 @@ below the modules that choose between engines and score a batch on either.
 """
 
 LAYERS = (
-    "exojax.core",  # joint names, gain sets, the PID law (array and compiled), metrics, risk, the loop
-    "exojax.body",  # anthropometry, the built-in and the user's models, gait cycles and files, tasks
+    "exojax.core",  # joint names, gain sets, the PID law (array, compiled), metrics, risk, loop
+    "exojax.body",  # anthropometry, the built-in and user's models, addresses, gait, tasks
     "exojax.engines.names",  # the backends' and MJX kernels' names
     "exojax.engines.batch",  # the scenario batch as data
     "exojax.engines.mujoco",  # the C engine: rollout, native loop

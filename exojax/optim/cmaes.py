@@ -6,8 +6,8 @@ strategies", Evolutionary Computation 9(2); the implementation is evosax 0.3.2's
 the swarm axis. It minimises and knows no bounds, so it searches the coordinates of
 `exojax.optim.search_space` (log-gains by default, normalised by the centre so that one step size
 fits Kp, Ki and Kd alike) and every asked point is reflected into the box; the reflected point
-is what is scored and told. The state's leading fields are `exojax.optim.swarm.SwarmState`'s, so that
-the tuning driver reads a population, its bests and the box the same way for every method.
+is what is scored and told. The state's leading fields are `exojax.optim.swarm.SwarmState`'s,
+so that the tuning driver reads a population, its bests and the box the same way for every method.
 """
 
 import functools

@@ -2,7 +2,8 @@
 
 Two loops run the same law (`exojax.core.pid`, the law the MJX rollout runs) and the same ITAE:
 - native (the default where it loads): the whole horizon in one `Batch.rollout` call, the law
-  and the ITAE sum inside MuJoCo's control callback on every thread (`exojax.engines.mujoco.native`);
+  and the ITAE sum inside MuJoCo's control callback on every thread
+  (`exojax.engines.mujoco.native`);
 - NumPy: the law between physics steps in Python (the batch releases the GIL while it steps),
   the reference the native loop is tested against, and the fallback where it cannot load.
 Both score +inf for a particle whose command is not finite, whose error passes the limit, or
