@@ -7,8 +7,8 @@ rollout on the NumPy loop (`rollout_mujoco.evaluate(..., native_loop=False)`), o
 stepping alone once a step, and of that rollout with its physics step made a no-op (the PID law,
 the ITAE sum and the checks alone); then of the native loop (`exojax.engines.mujoco.native`,
 the law inside MuJoCo's control callback) and of the same batch's physics alone in one
-`Batch.rollout` call, each the median of five; and one call of the PID law alone for 31 simulations. Figures in
-RESULTS.md (changes 8 and 10).
+`Batch.rollout` call, each the median of five; and one call of the PID law alone for 31
+simulations. Figures in RESULTS.md (changes 8 and 10).
 """
 
 import functools
