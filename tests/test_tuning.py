@@ -16,6 +16,7 @@ from exojax import cli, config
 from exojax.control import margins
 from exojax.core import gainset
 from exojax.core.joints import JOINT_KINDS, JOINT_NAMES
+from exojax.engines import choice as engine_choice
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 QUICK = ROOT / "experiments" / "quick.toml"
@@ -214,8 +215,9 @@ def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatc
     assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
     run_info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert run_info == {"backend": "mujoco", "why": "JAX sees no accelerator"}
-    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)  # as on a GPU machine
-    monkeypatch.setattr(tuning, "throughput_table", lambda: {})  # no figures: auto would take MJX
+    monkeypatch.setattr(engine_choice, "accelerator_present", lambda: True)  # as on a GPU machine
+    # No figures: auto would take MJX.
+    monkeypatch.setattr(engine_choice, "throughput_table", lambda: {})
     with pytest.raises(run_dir.RunError, match="tuned on mujoco"):
         tuning.run(config.override(cfg, backend="mjx"), tmp_path / "run", resume=True)
     result = tuning.run(cfg, tmp_path / "run", resume=True)
@@ -238,9 +240,9 @@ def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
     from exojax import config
     from exojax.tuning import single as tuning
 
-    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
-    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
+    monkeypatch.setattr(engine_choice, "accelerator_present", lambda: True)
+    monkeypatch.setattr(engine_choice, "device_name", lambda backend: "gpu:Card")
+    monkeypatch.setattr(engine_choice, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
     cfg = config.load(_config(tmp_path, iterations=2, backend="auto"))
     assert tuning.run(cfg, tmp_path / "run", stop_after=0) == {}
     run_info = json.loads((tmp_path / "run" / "run.json").read_text())
@@ -253,14 +255,13 @@ def test_auto_counts_every_run_of_a_batch(tmp_path, monkeypatch):
     """Runs iterated together are one engine call of all their rollouts: auto sizes the batch by
     all of them (7 rollouts a run here), so many runs can take the engine one run would not."""
     from exojax import config
-    from exojax.tuning import single as tuning
 
-    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
-    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
+    monkeypatch.setattr(engine_choice, "accelerator_present", lambda: True)
+    monkeypatch.setattr(engine_choice, "device_name", lambda backend: "gpu:Card")
+    monkeypatch.setattr(engine_choice, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
     cfg = config.load(_config(tmp_path, iterations=2, backend="auto"))
-    assert "7 rollouts x 2 calls" in tuning.choose_backend(cfg, 20).reason
-    assert "42 rollouts x 2 calls" in tuning.choose_backend(cfg, 20, runs=6).reason
+    assert "7 rollouts x 2 calls" in engine_choice.choose_backend(cfg, 20).reason
+    assert "42 rollouts x 2 calls" in engine_choice.choose_backend(cfg, 20, runs=6).reason
 
 
 def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_path, monkeypatch):
@@ -268,24 +269,23 @@ def test_auto_never_predicts_one_mjx_implementation_from_the_others_figures(tmp_
     looks for the warp one's own (an entry named "device (warp)") and says so where there are
     none."""
     from exojax import config
-    from exojax.tuning import single as tuning
 
-    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:Card")
+    monkeypatch.setattr(engine_choice, "accelerator_present", lambda: True)
+    monkeypatch.setattr(engine_choice, "device_name", lambda backend: "gpu:Card")
     cfg = config.override(
         config.load(_config(tmp_path, iterations=2, backend="auto")), mjx_impl="warp"
     )
-    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
-    choice = tuning.choose_backend(cfg, 20)
+    monkeypatch.setattr(engine_choice, "throughput_table", lambda: {"gpu:Card": SLOW_MJX})
+    choice = engine_choice.choose_backend(cfg, 20)
     assert (
         choice.backend == "mjx"
         and choice.reason == "no throughput figures for gpu:Card (warp); taking MJX"
     )
-    monkeypatch.setattr(tuning, "throughput_table", lambda: {"gpu:Card (warp)": SLOW_MJX})
-    assert tuning.choose_backend(cfg, 20).backend == "mujoco"
+    monkeypatch.setattr(engine_choice, "throughput_table", lambda: {"gpu:Card (warp)": SLOW_MJX})
+    assert engine_choice.choose_backend(cfg, 20).backend == "mujoco"
     jax_cfg = config.override(cfg, mjx_impl="jax")  # and the JAX one never reads the warp figures
     assert (
-        tuning.choose_backend(jax_cfg, 20).reason
+        engine_choice.choose_backend(jax_cfg, 20).reason
         == "no throughput figures for gpu:Card; taking MJX"
     )
 
@@ -296,13 +296,12 @@ def test_auto_takes_the_c_engine_for_the_paper_tune_on_an_h100_with_warp(monkeyp
     on the C engine, as the tunes measured on that kind of machine did (35 s against 237 s; the
     prediction counts the rollouts' physics only)."""
     from exojax import config
-    from exojax.tuning import single as tuning
 
-    monkeypatch.setattr(tuning, "accelerator_present", lambda: True)
-    monkeypatch.setattr(tuning, "device_name", lambda backend: "gpu:NVIDIA H100 80GB HBM3")
-    monkeypatch.setattr(tuning.os, "cpu_count", lambda: 16)
+    monkeypatch.setattr(engine_choice, "accelerator_present", lambda: True)
+    monkeypatch.setattr(engine_choice, "device_name", lambda backend: "gpu:NVIDIA H100 80GB HBM3")
+    monkeypatch.setattr(engine_choice.os, "cpu_count", lambda: 16)
     paper = config.override(config.load(PAPER), backend="auto", mjx_impl="warp")
-    choice = tuning.choose_backend(paper, 4000)
+    choice = engine_choice.choose_backend(paper, 4000)
     assert choice.backend == "mujoco" and "figures of" not in choice.reason
     assert 5 < choice.predicted_s["mujoco"] < 30 < 200 < choice.predicted_s["mjx"] < 400
 

@@ -28,8 +28,6 @@ neither (a test holds it).
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 import pathlib
 import time
 from collections.abc import Callable
@@ -47,7 +45,7 @@ from exojax.core import gainset
 from exojax.engines import choice as engine_choice
 from exojax.runs import lifecycle, run_dir
 from exojax.tuning import batched as batched_runs
-from exojax.tuning import single as tuning
+from exojax.tuning import zn_stage as zn_record
 
 # What a cohort run writes: a tune's record of the run (config.json, run.json, the checkpoints)
 # and its own outputs. One of them present means the directory holds a cohort; --force removes
@@ -156,19 +154,13 @@ def choose_backend(plan_: Plan, simulations: int, started_on: str | None) -> eng
     """The engine of the batch: asked for, the one a resumed run started on, or for `auto` the
     one predicted to finish first for every simulation of the call (scenarios x rollouts)."""
     config = plan_.config
-    if config.run.backend != "auto":
-        return engine_choice.Choice(config.run.backend, "asked for", {})
-    if started_on is not None:
-        return engine_choice.Choice(started_on, "the run was started on it", {})
-    impl = config.run.mjx_impl
-    accelerator = tuning.device_name("mjx") if tuning.accelerator_present() else None
-    return engine_choice.choose(
-        engine_choice.figures_of(tuning.throughput_table(), impl),
-        None if accelerator is None else engine_choice.table_key(accelerator, impl),
+    return engine_choice.pick(
+        config.run.backend,
+        config.run.mjx_impl,
         simulations,
         plan_.steps,
         config.swarm.iterations,
-        os.cpu_count() or 1,
+        started_on,
     )
 
 
@@ -185,7 +177,7 @@ def zn_stage(plan_: Plan, out: pathlib.Path, progress=None) -> dict:
     their Z-N settings), and each one's zn.json is written as its last search ends, so that an
     interrupted stage resumes from the patients it finished.
     """
-    todo = [p for p in plan_.scenarios if not (out / "patients" / p.id / "zn.json").exists()]
+    todo = [p for p in plan_.scenarios if not zn_record.kept(out / "patients" / p.id)]
     by_config: dict[zn.ZNConfig, list[Patient]] = {}
     for p in todo:
         by_config.setdefault(plan_.configs[p.id].zn, []).append(p)
@@ -194,18 +186,14 @@ def zn_stage(plan_: Plan, out: pathlib.Path, progress=None) -> dict:
 
         def write(_done, _total, info, patients=patients):
             nonlocal written
-            folder = out / "patients" / patients[info["model"]].id
-            folder.mkdir(parents=True, exist_ok=True)
-            (folder / "zn.json").write_text(json.dumps(info["result"], indent=2) + "\n")
+            zn_record.write(out / "patients" / patients[info["model"]].id, info["result"])
             written += 1
             if progress is not None:
                 progress(written, len(todo), {"patient": patients[info["model"]].id})
 
         models = [cfg.build_model(plan_.configs[p.id]) for p in patients]
         zn.run_zn_many(models, config, progress=write)
-    return {
-        p.id: json.loads((out / "patients" / p.id / "zn.json").read_text()) for p in plan_.scenarios
-    }
+    return {p.id: zn_record.read(out / "patients" / p.id) for p in plan_.scenarios}
 
 
 def _zn_gains(zn_result: dict, groups: int) -> np.ndarray:
@@ -302,7 +290,7 @@ def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, 
     tasks = [cfg.build_task(plan_.configs[p.id]) for p in plan_.scenarios]
     for task in tasks:
         zn.plans(task.mj_model, config.zn)
-    width = tuning.rollouts_per_iteration(
+    width = engine_choice.rollouts_per_iteration(
         config.run.mode,
         config.swarm.particles,
         gainset.groups_of(plan_.configs[DEFAULT_ID].run.sides),

@@ -12,15 +12,24 @@ condensed per accelerator into `exojax/throughput.json` by `condense`:
   fitted to the C-engine rows of the accelerator's host, from the same run or from a later run of
   that host kind (`entry`).
 
-Pure: the table comes in as a dict, the answer goes out with the reason and both predictions.
+`choose` is pure: the table comes in as a dict, the answer goes out with the reason and both
+predictions. `choose_backend` and `pick` ask it for a run on this machine (the accelerator JAX
+sees, the packaged table, the cores), and answer an engine asked for or a resumed run's own.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import pathlib
 from typing import NamedTuple
 
+from exojax.core import gainset
 from exojax.engines.names import MJX_IMPLS
+
+# Measured throughput per accelerator, condensed from benchmarks/results.json.
+THROUGHPUT = pathlib.Path(__file__).resolve().parent / "throughput.json"
 
 
 class Choice(NamedTuple):
@@ -149,7 +158,7 @@ def choose(
     """The engine predicted to finish first on this machine.
 
     Args:
-        table: accelerator name (as `tuning.device_name` gives it, e.g. "gpu:NVIDIA H100 80GB
+        table: accelerator name (as `device_name` gives it, e.g. "gpu:NVIDIA H100 80GB
             HBM3") -> `condense` entry.
         accelerator: the JAX device at hand, or None where JAX sees only the CPU.
         batch, steps, calls: rollouts per call, physics steps per rollout, calls.
@@ -184,3 +193,79 @@ def crossover(entry: dict, threads: int, limit: int = 1 << 16) -> int:
         if mjx_steps_per_s(entry["mjx"], batch) > cpu:
             return batch
     return limit
+
+
+def accelerator_present() -> bool:
+    """Whether JAX sees a device other than the CPU."""
+    import jax  # noqa: PLC0415  (JAX loads only where an engine is chosen)
+
+    return jax.default_backend() != "cpu"
+
+
+def device_name(backend: str) -> str:
+    """Where `backend` runs, as "platform:device kind" (MJX) or "cpu:N cores (...)" (C engine)."""
+    if backend == "mjx":
+        import jax  # noqa: PLC0415
+
+        d = jax.devices()[0]
+        return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
+    return f"cpu:{os.cpu_count()} cores (MuJoCo C engine)"
+
+
+def throughput_table() -> dict:
+    """Measured throughput per accelerator (see `condense`); {} if none is kept."""
+    return json.loads(THROUGHPUT.read_text()) if THROUGHPUT.exists() else {}
+
+
+def rollouts_per_iteration(mode: str, particles: int, groups: int = 3, restarts: int = 1) -> int:
+    """The batch of one iteration: every particle's rollout of every start and the swarms' bests
+    together; a cooperative run rolls each of its `groups` swarms' particles out apart."""
+    return restarts * (groups if mode == "cooperative" else 1) * particles + 1
+
+
+def pick(
+    asked: str,
+    impl: str,
+    simulations: int,
+    steps: int,
+    calls: int,
+    started_on: str | None = None,
+) -> Choice:
+    """The engine to run on: the one asked for, the one a resumed run started on, or for `auto`
+    the one predicted to finish `calls` engine calls of `simulations` rollouts of `steps` each
+    first on this machine."""
+    if asked != "auto":
+        return Choice(asked, "asked for", {})
+    if started_on is not None:
+        # A resumed run stays on its engine: float32 MJX and the float64 C engine take
+        # different paths, and only the same engine ends where the run would have.
+        return Choice(started_on, "the run was started on it", {})
+    accelerator = device_name("mjx") if accelerator_present() else None
+    return choose(
+        figures_of(throughput_table(), impl),
+        None if accelerator is None else table_key(accelerator, impl),
+        simulations,
+        steps,
+        calls,
+        os.cpu_count() or 1,
+    )
+
+
+def choose_backend(config, steps: int, started_on: str | None = None, runs: int = 1) -> Choice:
+    """The engine to tune a run's configuration (an `exojax.config.Config`) on, `pick`'s answer
+    for its iterations (of `steps` each); `runs` such runs iterated together
+    (`exojax.tuning.loop`) make one engine call of all their rollouts."""
+    width = rollouts_per_iteration(
+        config.run.mode,
+        config.swarm.particles,
+        gainset.groups_of(config.run.sides),
+        config.swarm.restarts,
+    )
+    return pick(
+        config.run.backend,
+        config.run.mjx_impl,
+        runs * width,
+        steps,
+        config.swarm.iterations,
+        started_on,
+    )

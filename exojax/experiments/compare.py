@@ -7,9 +7,8 @@ One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) 
 K seeds each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms
 from the same particles, so each seed is a paired comparison. The 2K tunes are iterated
 together by `exojax.tuning.batched`, one engine call per iteration scoring every run's particles
-(on a GPU K seeds cost about one), each ending exactly where `exojax.tuning.single.run` ends it alone
-on the C engine. Every final gain set (and Z-N's)
-is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
+(on a GPU K seeds cost about one), each ending exactly where `exojax.tuning.single.run` ends
+it alone on the C engine. Every final gain set (and Z-N's) is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
 function `python -m exojax evaluate` runs, and only those numbers enter the report: the paper's
 Table 3 (gains) and Table 5 (max and mean error, RMSE, R^2 per joint, plus ITAE, peak torque and
 the ankle point's error in m) as mean +- sd over seeds (sd with ddof = 1; Z-N has one gain set).
@@ -137,14 +136,15 @@ def compare(
             nothing past the tunes is done and {} is returned.
     """
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.engines import choice as engine_choice  # noqa: PLC0415
 
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     # One engine for every run of the comparison, chosen for the one engine call per iteration
     # that scores every method's and seed's particles together.
     task = cfg.build_task(config)
-    backend = tuning.choose_backend(config, task.steps, runs=len(RUN_METHODS) * len(seeds)).backend
+    runs = len(RUN_METHODS) * len(seeds)
+    backend = engine_choice.choose_backend(config, task.steps, runs=runs).backend
     config = cfg.override(config, backend=backend)
     zn_result, zn_s = _zn_stage(config, task, out)
     tuned = _tune_all(config, task, out, seeds, zn_result, stop_after)
@@ -186,37 +186,17 @@ def _zn_stage(config, task, out: pathlib.Path) -> tuple[dict, float]:
     from exojax import config as cfg  # noqa: PLC0415
     from exojax import zn  # noqa: PLC0415
     from exojax.runs import progress  # noqa: PLC0415
+    from exojax.tuning import zn_stage  # noqa: PLC0415
 
-    tick = time.perf_counter()
     # What the Z-N stage depends on: the model (the subject, the built-in frame's masses or the
     # user's own file) and its own settings.
     zn_inputs = {k: cfg.to_dict(config)[k] for k in ("subject", "exo", "model", "zn")}
-    if (out / "zn.json").exists():
-        zn_result = json.loads((out / "zn.json").read_text())
-        stage = (
-            json.loads((out / "zn_wall.json").read_text())
-            if (out / "zn_wall.json").exists()
-            else {}
-        )
-        if "inputs" not in stage:
-            raise CompareError(
-                f"{out}/zn.json has no record of what it was computed for (zn_wall.json): "
-                "use --force"
-            )
-        if stage["inputs"] != json.loads(json.dumps(zn_inputs)):
-            raise CompareError(
-                f"{out}/zn.json was computed for another model (subject, [exo], [model]) "
-                "or [zn] settings: use --force"
-            )
-        return zn_result, stage["wall_s"]
-    _say("Z-N stage")
-    zn_result = zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
-    zn_s = time.perf_counter() - tick
-    (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
-    (out / "zn_wall.json").write_text(
-        json.dumps({"wall_s": zn_s, "inputs": zn_inputs}, indent=2) + "\n"
-    )
-    return zn_result, zn_s
+
+    def compute() -> dict:
+        _say("Z-N stage")
+        return zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
+
+    return zn_stage.cached_for(out, zn_inputs, compute, CompareError)
 
 
 def _tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict, stop_after):
@@ -285,37 +265,24 @@ def _tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_af
     engine call per iteration, each ending where `tuning.run` ends it alone; their run
     directories runs/<name>/ written as `tuning.run` writes them. Checkpointed every iteration
     in batch/; False where `stop_after` ended them."""
-    from exojax import zn
-    from exojax.control import margin_floor
-    from exojax.core import gainset
-    from exojax.runs import progress, run_dir
-    from exojax.tuning import batched as batched_runs
-    from exojax.tuning import single as tuning
+    from exojax.runs import run_dir  # noqa: PLC0415
+    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
+    from exojax.tuning import on_task  # noqa: PLC0415
+    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     choices = _prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
     first = next(iter(configs.values()))
-    # Z-N is per joint kind: with the sides apart, its gains seed both sides.
-    centre = gainset.GainSet(zn.zn_array(zn_result))
-    centre = centre.as_groups(gainset.groups_of(first.run.sides)).values
+    centre = on_task.zn_centre(zn_result, first.run.sides)
     # Every run is scored on the one task (scenario 0): runs as scenarios of one model.
     runs = [
         batched_runs.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()
     ]
     batch = _batch_directory(out, list(configs))
     _say(f"{len(runs)} tunes ({', '.join(configs)}) in one engine call per iteration")
-    report = progress.callback(f"tune ({len(runs)} runs together)")
+    label = f"tune ({len(runs)} runs together)"
     with batch.checkpoints() as checkpoints:
-        outcomes = batched_runs.run(
-            [task],
-            runs,
-            checkpoints,
-            first.run.backend,
-            first.run.mjx_impl,
-            progress=lambda k, total, seconds: report(k, total, {}),
-            stop_after=stop_after,
-            floors=[margin_floor.MarginFloor.of_task(task, first.gait.period, first.zn)],
-        )
+        outcomes = on_task.run(task, first, runs, checkpoints, first.run.backend, label, stop_after)
     if outcomes is None:
         return False
     for (name, run_config), outcome in zip(configs.items(), outcomes, strict=True):
@@ -340,13 +307,14 @@ def _prepare_runs(out: pathlib.Path, configs: dict, zn_result: dict) -> dict:
     resume checked with its refusals (another configuration, a changed input file, another
     engine); {name: the engine's Choice}."""
     from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.tuning import zn_stage  # noqa: PLC0415
 
     choices = {}
     for name, run_config in configs.items():
         path = out / "runs" / name
         choices[name] = tuning.prepare(run_config, path, (path / "config.json").exists(), False)[1]
-        if not (path / "zn.json").exists():
-            (path / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
+        if not zn_stage.kept(path):
+            zn_stage.write(path, zn_result)
     return choices
 
 
@@ -468,7 +436,7 @@ def _margin_floors() -> dict:
 
 def _provenance(command: str, config_path: str, out: pathlib.Path, backend: str) -> dict:
     """results.json's record of how, when and where the comparison ran."""
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.engines import choice as engine_choice  # noqa: PLC0415
 
     return {
         "command": command,
@@ -477,7 +445,7 @@ def _provenance(command: str, config_path: str, out: pathlib.Path, backend: str)
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.node()})",
         "backend": backend,
-        "device": tuning.device_name(backend),
+        "device": engine_choice.device_name(backend),
         "verify_backend": "mujoco",
     }
 

@@ -11,8 +11,8 @@ N seeds (seeds 0 .. N - 1; seed s starts every method from the same key, so each
 paired comparison) at one budget: P particles x K iterations (CMA-ES: a population of P, one
 generation an iteration), every run also rolling its swarms' bests out together once an
 iteration. All runs of a problem are iterated together by `exojax.tuning.batched`, one engine
-call per iteration, each ending where `exojax.tuning.single.run` would end it alone (on the C engine,
-to the bit), and checkpointed every iteration. --steps T sets the horizon in physics steps
+call per iteration, each ending where `exojax.tuning.single.run` would end it alone (on the C
+engine, to the bit), and checkpointed every iteration. --steps T sets the horizon in physics steps
 (2 ms on the paper's problem, 1 ms on the hardware one); 0 keeps the file's (the full 8 s).
 
 Each final set (and Z-N's) is then re-simulated on the C engine (`exojax.evaluation.simulate`:
@@ -110,24 +110,22 @@ def _zn(task, config, folder: pathlib.Path) -> dict:
     """The problem's Z-N result: its zn.json's, else computed and written."""
     from exojax import zn  # noqa: PLC0415
     from exojax.runs import progress  # noqa: PLC0415
+    from exojax.tuning import zn_stage  # noqa: PLC0415
 
-    path = folder / "zn.json"
-    if path.exists():
-        return json.loads(path.read_text())
-    result = zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    return result
+    return zn_stage.cached(
+        folder, lambda: zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
+    )
 
 
 def _backend(config, task, folder: pathlib.Path, runs: int) -> str:
     """The engine of a problem's batch: settings.json's where it was begun, else chosen for one
-    engine call of all its runs (`tuning.choose_backend`)."""
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    engine call of all its runs (`exojax.engines.choice.choose_backend`)."""
+    from exojax.engines import choice as engine_choice  # noqa: PLC0415
 
     path = folder / "settings.json"
     if path.exists():
         return json.loads(path.read_text())["backend"]
-    return tuning.choose_backend(config, task.steps, runs=runs).backend
+    return engine_choice.choose_backend(config, task.steps, runs=runs).backend
 
 
 def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_after=None):
@@ -135,11 +133,8 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
     study.json content, read back where it was finished earlier; None where `stop_after` ended
     the batch."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax import zn  # noqa: PLC0415
-    from exojax.control import margin_floor  # noqa: PLC0415
-    from exojax.core import gainset  # noqa: PLC0415
-    from exojax.runs import progress  # noqa: PLC0415
     from exojax.tuning import batched as batched_runs  # noqa: PLC0415
+    from exojax.tuning import on_task  # noqa: PLC0415
 
     folder = out / name
     folder.mkdir(parents=True, exist_ok=True)
@@ -148,8 +143,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
         return json.loads((folder / "study.json").read_text())
     task = cfg.build_task(config)
     zn_result = _zn(task, config, folder)
-    centre = gainset.GainSet(zn.zn_array(zn_result))
-    centre = centre.as_groups(gainset.groups_of(config.run.sides)).values
+    centre = on_task.zn_centre(zn_result, config.run.sides)
     labels = [(m, s) for m in mr.RUN_METHODS for s in seeds]
     runs = [
         batched_runs.Run(
@@ -168,19 +162,10 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
         f"{name}: {len(runs)} runs ({len(seeds)} seeds x {len(mr.RUN_METHODS)} methods) "
         f"in one {backend} call per iteration"
     )
-    report = progress.callback(f"{name} ({len(runs)} runs together)")
+    label = f"{name} ({len(runs)} runs together)"
     tick = time.perf_counter()
     with lifecycle.RunDir(folder, ("checkpoints",)).checkpoints() as checkpoints:
-        outcomes = batched_runs.run(
-            [task],
-            runs,
-            checkpoints,
-            backend,
-            config.run.mjx_impl,
-            progress=lambda k, total, seconds: report(k, total, {}),
-            stop_after=stop_after,
-            floors=[margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)],
-        )
+        outcomes = on_task.run(task, config, runs, checkpoints, backend, label, stop_after)
     if outcomes is None:
         return None
     tune_s = time.perf_counter() - tick
@@ -242,7 +227,7 @@ def _entry(config, zn_result: dict, gains, total: float) -> dict:
 
 def study(configs: dict, seeds: list[int], out: pathlib.Path, command: str, stop_after=None):
     """Every problem in turn; methods.json's content, or {} where `stop_after` ended a batch."""
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.engines import choice as engine_choice  # noqa: PLC0415
 
     started = time.perf_counter()
     problems = {}
@@ -263,7 +248,7 @@ def study(configs: dict, seeds: list[int], out: pathlib.Path, command: str, stop
         "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores ({platform.node()})",
         "backend": backend,
-        "device": tuning.device_name(backend),
+        "device": engine_choice.device_name(backend),
         "sizes": {
             "seeds": len(seeds),
             "seed_list": seeds,

@@ -3,16 +3,14 @@
 A jitted iteration (evaluate every particle, then update the swarm) inside a plain Python loop
 that checkpoints, records history and reports progress between iterations. On `mjx` the rollout
 and the update are one jitted call; on `mujoco` the C engine scores the particles and the jitted
-update runs on the host. `auto` takes the engine `exojax.engines.choice` predicts to finish first;
-the run directory's files and refusals are `exojax.runs.run_dir`'s.
+update runs on the host. `auto` takes the engine `exojax.engines.choice.choose_backend`
+predicts to finish first; the run directory's files and refusals are `exojax.runs.run_dir`'s.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import json
-import os
 import pathlib
 import time
 from collections.abc import Callable
@@ -33,64 +31,14 @@ from exojax.engines import choice as engine_choice
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.optim import search_space, swarm
 from exojax.runs import checkpoint, run_dir
+from exojax.tuning import zn_stage
 
-# Measured throughput per accelerator, condensed from benchmarks/results.json.
-THROUGHPUT = pathlib.Path(__file__).resolve().parents[1] / "engines" / "throughput.json"
-
-
-def accelerator_present() -> bool:
-    return jax.default_backend() != "cpu"
-
-
-def rollouts_per_iteration(mode: str, particles: int, groups: int = 3, restarts: int = 1) -> int:
-    """The batch of one iteration: every particle's rollout of every start and the swarms' bests
-    together; a cooperative run rolls each of its `groups` swarms' particles out apart."""
-    return restarts * (groups if mode == "cooperative" else 1) * particles + 1
-
-
-def throughput_table() -> dict:
-    """Measured throughput per accelerator (see `exojax.engines.choice`); {} if none is kept."""
-    return json.loads(THROUGHPUT.read_text()) if THROUGHPUT.exists() else {}
-
-
-def choose_backend(
-    config: cfg.Config, steps: int, started_on: str | None = None, runs: int = 1
-) -> engine_choice.Choice:
-    """The engine to tune on: the one asked for, the one a resumed run started on, or for `auto`
-    the one predicted to finish the run's iterations (of `steps` each) first on this machine;
-    `runs` such runs iterated together (`exojax.tuning.batched`) make one engine call of all their
-    rollouts."""
-    asked = config.run.backend
-    if asked != "auto":
-        return engine_choice.Choice(asked, "asked for", {})
-    if started_on is not None:
-        # A resumed run stays on its engine: float32 MJX and the float64 C engine take
-        # different paths, and only the same engine ends where the run would have.
-        return engine_choice.Choice(started_on, "the run was started on it", {})
-    impl = config.run.mjx_impl
-    accelerator = device_name("mjx") if accelerator_present() else None
-    return engine_choice.choose(
-        engine_choice.figures_of(throughput_table(), impl),
-        None if accelerator is None else engine_choice.table_key(accelerator, impl),
-        runs
-        * rollouts_per_iteration(
-            config.run.mode,
-            config.swarm.particles,
-            gainset.groups_of(config.run.sides),
-            config.swarm.restarts,
-        ),
-        steps,
-        config.swarm.iterations,
-        os.cpu_count() or 1,
-    )
-
-
-def device_name(backend: str) -> str:
-    """Where `backend` runs, as "platform:device kind" (MJX) or "cpu:N cores (...)" (C engine)."""
-    if backend == "mjx":
-        d = jax.devices()[0]
-        return f"{d.platform}:{getattr(d, 'device_kind', d.platform)}"
-    return f"cpu:{os.cpu_count()} cores (MuJoCo C engine)"
+# Where the engine is chosen; kept under these names for the modules that read them here.
+accelerator_present = engine_choice.accelerator_present
+choose_backend = engine_choice.choose_backend
+device_name = engine_choice.device_name
+rollouts_per_iteration = engine_choice.rollouts_per_iteration
+throughput_table = engine_choice.throughput_table
 
 
 def make_iteration(
@@ -400,7 +348,8 @@ def _checked(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
     run_dir.check(out, resume, force)
     task = cfg.build_task(config)
     zn.plans(task.mj_model, config.zn)  # Z-N's settings checked on the model before any write
-    choice = choose_backend(config, task.steps, run_dir.started_backend(out) if resume else None)
+    started_on = run_dir.started_backend(out) if resume else None
+    choice = engine_choice.choose_backend(config, task.steps, started_on)
     if choice.backend == "mjx":
         cfg.require_mjx_impl(config.run.mjx_impl)
     cfg.require_method(config.swarm.method)
@@ -411,11 +360,9 @@ def _checked(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
 
 def _zn_stage(out: pathlib.Path, task: Task, config: cfg.Config, zn_result, progress) -> dict:
     """The run's Z-N result: its zn.json where it has one, else the one given, else computed."""
-    if (out / "zn.json").exists():
-        return json.loads((out / "zn.json").read_text())
-    zn_result = zn_result or zn.run_zn(task.mj_model, config.zn, progress=progress)
-    (out / "zn.json").write_text(json.dumps(zn_result, indent=2) + "\n")
-    return zn_result
+    return zn_stage.cached(
+        out, lambda: zn_result or zn.run_zn(task.mj_model, config.zn, progress=progress)
+    )
 
 
 def _iterate(

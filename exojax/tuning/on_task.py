@@ -1,0 +1,51 @@
+"""Tunes of one model iterated together and held to its margin floor: a comparison's and a
+methods study's batch (`exojax.experiments.compare`, `exojax.experiments.methods`).
+
+Every run is scored on the one task (scenario 0), its Z-N centre the task's own Z-N gains, and
+each rollout's ITAE weighted by the configuration's margin floor (`exojax.control.margin_floor`)
+before the swarms see it, as `exojax.tuning.single.run` holds a tune alone to it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from exojax import zn
+from exojax.body.task import Task
+from exojax.control import margin_floor
+from exojax.core import gainset
+from exojax.runs import checkpoint, progress
+from exojax.tuning import batched
+
+
+def zn_centre(zn_result: dict, sides: str) -> np.ndarray:
+    """The Z-N gains the swarms are centred on: per joint kind, or with the sides apart the
+    kind's gains on both sides."""
+    return gainset.GainSet(zn.zn_array(zn_result)).as_groups(gainset.groups_of(sides)).values
+
+
+def run(
+    task: Task,
+    config,
+    runs: Sequence[batched.Run],
+    checkpoints: checkpoint.Checkpoints | None,
+    backend: str,
+    label: str,
+    stop_after: int | None = None,
+) -> list[batched.Outcome] | None:
+    """`runs` on `task` in one engine call per iteration on `backend`, held to the margin floor
+    of `config` (an `exojax.config.Config`: its [control], gait period and [zn]); progress lines
+    under `label`. Their outcomes in run order, or None where `stop_after` ended them."""
+    report = progress.callback(label)
+    return batched.run(
+        [task],
+        runs,
+        checkpoints,
+        backend,
+        config.run.mjx_impl,
+        progress=lambda k, total, seconds: report(k, total, {}),
+        stop_after=stop_after,
+        floors=[margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)],
+    )
