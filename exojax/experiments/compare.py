@@ -3,18 +3,19 @@
     python -m exojax.experiments.compare --config FILE --out DIR [--backend auto|mjx|mujoco]
         [--iterations N] [--particles P] [--seeds K] [--render] [--resume | --force]
 
-One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run
-K seeds each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms
-from the same particles, so each seed is a paired comparison. The 2K tunes are iterated
-together by `exojax.tuning.batched`, one engine call per iteration scoring every run's particles
-(on a GPU K seeds cost about one), each ending exactly where `exojax.tuning.single.run` ends
-it alone on the C engine. Every final gain set (and Z-N's) is then re-simulated over the full horizon with `exojax.evaluation.simulate` on the C engine, the
-function `python -m exojax evaluate` runs, and only those numbers enter the report: the paper's
-Table 3 (gains) and Table 5 (max and mean error, RMSE, R^2 per joint, plus ITAE, peak torque and
-the ankle point's error in m) as mean +- sd over seeds (sd with ddof = 1; Z-N has one gain set).
-Beside them, each final set's stability margins in the tuned loop (those its result.json holds;
-Z-N's computed the same way), mean +- sd over seeds of each joint kind's worst, with the sets
-`exojax.control.margins.flags` flags and the gains at a bound of the search box, per method.
+One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run K seeds
+each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms from the
+same particles, so each seed is a paired comparison. The 2K tunes are iterated together by
+`exojax.tuning.batched`, one engine call per iteration scoring every run's particles (on a GPU K
+seeds cost about one), each ending exactly where `exojax.tuning.single.run` ends it alone on the C
+engine. Every final gain set (and Z-N's) is then re-simulated over the full horizon with
+`exojax.evaluation.simulate` on the C engine, the function `python -m exojax evaluate` runs, and
+only those numbers enter the report: the paper's Table 3 (gains) and Table 5 (max and mean error,
+RMSE, R^2 per joint, plus ITAE, peak torque and the ankle point's error in m) as mean +- sd over
+seeds (sd with ddof = 1; Z-N has one gain set). Beside them, each final set's stability margins in
+the tuned loop (those its result.json holds; Z-N's computed the same way), mean +- sd over seeds of
+each joint kind's worst, with the sets `exojax.control.margins.flags` flags and the gains at a bound
+of the search box, per method.
 
 Writes into DIR: report.md, results.json, the figures (tracking.png, errors.png, torques.png,
 convergence.png, schedules.png; with --render filmstrip.png and gait.gif), zn.json, gains/ (one
@@ -44,6 +45,9 @@ import time
 
 import numpy as np
 
+from exojax.experiments import compare_tunes
+from exojax.experiments.compare_tunes import RUN_METHODS, CompareError
+from exojax.experiments.compare_tunes import say as _say
 from exojax.experiments.report import (
     LABELS,
     METHODS,
@@ -71,33 +75,13 @@ OUTPUTS = (
 )
 
 
-# The swarm methods, tuned for every seed (Z-N, in report.METHODS too, is one gain set).
-RUN_METHODS = ("pso", "apso")
-
-
-class CompareError(lifecycle.RunError):
-    """A comparison that cannot be run as asked; one line for the user."""
+# A finished tune's checks, as compare_tunes reads them back (or computes them).
+_checks = compare_tunes.checks
 
 
 def directory(out: pathlib.Path) -> lifecycle.RunDir:
     """A comparison's directory. A --resume of one that holds nothing starts it afresh."""
     return lifecycle.RunDir(out, OUTPUTS, kind="comparison", resume_from=None)
-
-
-def _say(message: str) -> None:
-    print(f"[compare] {message}", flush=True)
-
-
-def _check_finished(config, path: pathlib.Path, name: str) -> None:
-    """A tune finished earlier, to be read back: refused where it ran with another
-    configuration."""
-    from exojax.runs import run_dir  # noqa: PLC0415
-
-    stored = json.loads((path / "config.json").read_text())
-    # The engine aside: an `auto` comparison pins the engine it chose into each run.
-    if not run_dir.matches(stored, config):
-        raise CompareError(f"{path} was run with another configuration: use --force")
-    _say(f"{name}: finished earlier, read back")
 
 
 def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
@@ -146,8 +130,8 @@ def compare(
     runs = len(RUN_METHODS) * len(seeds)
     backend = engine_choice.choose_backend(config, task.steps, runs=runs).backend
     config = cfg.override(config, backend=backend)
-    zn_result, zn_s = _zn_stage(config, task, out)
-    tuned = _tune_all(config, task, out, seeds, zn_result, stop_after)
+    zn_result, zn_s = compare_tunes.zn_stage(config, task, out)
+    tuned = compare_tunes.tune_all(config, task, out, seeds, zn_result, stop_after)
     if tuned is None:
         return {}
     results_of, histories = tuned
@@ -178,159 +162,6 @@ def compare(
     (out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "report.md").write_text(report_markdown(results))
     return results
-
-
-def _zn_stage(config, task, out: pathlib.Path) -> tuple[dict, float]:
-    """The Z-N result every run starts from and its seconds: zn.json's where the comparison has
-    one (for the same model and [zn] settings, else refused), else computed and written."""
-    from exojax import config as cfg  # noqa: PLC0415
-    from exojax import zn  # noqa: PLC0415
-    from exojax.runs import progress  # noqa: PLC0415
-    from exojax.tuning import zn_stage  # noqa: PLC0415
-
-    # What the Z-N stage depends on: the model (the subject, the built-in frame's masses or the
-    # user's own file) and its own settings.
-    zn_inputs = {k: cfg.to_dict(config)[k] for k in ("subject", "exo", "model", "zn")}
-
-    def compute() -> dict:
-        _say("Z-N stage")
-        return zn.run_zn(task.mj_model, config.zn, progress=progress.callback("Z-N"))
-
-    return zn_stage.cached_for(out, zn_inputs, compute, CompareError)
-
-
-def _tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict, stop_after):
-    """Every method's tune for every seed, from one Z-N: ({method: [run]}, {method: [history]})
-    with a run entry per tune (its gains, ITAE while tuning, wall time, directory); Z-N's list
-    is left for its one gain set. Tunes finished earlier are read back, the others run together
-    (`_tune_batch`); None where `stop_after` ended them."""
-    from exojax import config as cfg  # noqa: PLC0415
-
-    configs = {
-        f"{method}_seed{seed}": cfg.override(config, method=method, seed=seed)
-        for method in RUN_METHODS
-        for seed in seeds
-    }
-    pending = {}
-    for name, run_config in configs.items():
-        if (out / "runs" / name / "result.json").exists():
-            _check_finished(run_config, out / "runs" / name, name)
-        else:
-            pending[name] = run_config
-    if pending and not _tune_batch(task, out, pending, zn_result, stop_after):
-        return None
-    results_of = {m: [] for m in METHODS}
-    histories = {m: [] for m in RUN_METHODS}
-    for name, run_config in configs.items():
-        method = run_config.swarm.method
-        result = json.loads((out / "runs" / name / "result.json").read_text())
-        history = json.loads((out / "runs" / name / "history.json").read_text())
-        histories[method].append(history)
-        results_of[method].append(
-            {
-                "seed": run_config.run.seed,
-                "gains": result["gains"],
-                "tune_itae": result["itae"],
-                # Each swarm's best as scored while tuning, beside the other swarms' particles.
-                "swarm_best_itae": {n: v[-1] for n, v in history["best"].items()},
-                "wall_s": result["wall_s"],
-                "run_dir": f"runs/{name}",
-                **_checks(run_config, task, result, zn_result),
-            }
-        )
-    return results_of, histories
-
-
-def _checks(config, task, result: dict, zn_result: dict) -> dict:
-    """A tuned set's stability margins, their flags and its gains at the box's bounds: as
-    result.json holds them (`tuning.finished_result` writes them), else, for a run finished
-    before they were kept, computed as it would have."""
-    from exojax.core import gainset  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
-
-    gains = gainset.from_table(result["gains"])
-    found = (
-        {k: result[k] for k in ("margins", "margin_flags")}
-        if "margins" in result
-        else tuning.stability_margins(task, config, gains)
-    )
-    at_bound = result.get("at_bound")
-    if at_bound is None:
-        at_bound = tuning.at_bound(config, gains.values, zn_result)
-    return {**found, "at_bound": at_bound}
-
-
-def _tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_after) -> bool:
-    """The tunes `configs` ({name: config}) iterated together by `exojax.tuning.batched`, one
-    engine call per iteration, each ending where `tuning.run` ends it alone; their run
-    directories runs/<name>/ written as `tuning.run` writes them. Checkpointed every iteration
-    in batch/; False where `stop_after` ended them."""
-    from exojax.runs import run_dir  # noqa: PLC0415
-    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
-    from exojax.tuning import on_task  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
-
-    choices = _prepare_runs(out, configs, zn_result)
-    # What the runs share but method and seed: the engine, the sides.
-    first = next(iter(configs.values()))
-    centre = on_task.zn_centre(zn_result, first.run.sides)
-    # Every run is scored on the one task (scenario 0): runs as scenarios of one model.
-    runs = [
-        batched_runs.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()
-    ]
-    batch = _batch_directory(out, list(configs))
-    _say(f"{len(runs)} tunes ({', '.join(configs)}) in one engine call per iteration")
-    label = f"tune ({len(runs)} runs together)"
-    with batch.checkpoints() as checkpoints:
-        outcomes = on_task.run(task, first, runs, checkpoints, first.run.backend, label, stop_after)
-    if outcomes is None:
-        return False
-    for (name, run_config), outcome in zip(configs.items(), outcomes, strict=True):
-        wall_s = outcome.history["elapsed_s"][-1]  # the batch's, shared by its runs
-        result = tuning.finished_result(
-            run_config,
-            task,
-            choices[name],
-            outcome.gains,
-            outcome.itae,
-            outcome.zn_itae,
-            zn_result,
-            wall_s,
-            outcome.final_set,
-        )
-        run_dir.write(out / "runs" / name, result, outcome.history)
-    return True
-
-
-def _prepare_runs(out: pathlib.Path, configs: dict, zn_result: dict) -> dict:
-    """Each run directory as `tuning.run` prepares it (config.json, run.json, zn.json), or on a
-    resume checked with its refusals (another configuration, a changed input file, another
-    engine); {name: the engine's Choice}."""
-    from exojax.tuning import single as tuning  # noqa: PLC0415
-    from exojax.tuning import zn_stage  # noqa: PLC0415
-
-    choices = {}
-    for name, run_config in configs.items():
-        path = out / "runs" / name
-        choices[name] = tuning.prepare(run_config, path, (path / "config.json").exists(), False)[1]
-        if not zn_stage.kept(path):
-            zn_stage.write(path, zn_result)
-    return choices
-
-
-def _batch_directory(out: pathlib.Path, names: list[str]) -> lifecycle.RunDir:
-    """batch/: the checkpoints of the tunes `names` iterated together, and runs.json naming them.
-    A batch started for other runs (a resume with other --seeds) starts again: its runs end
-    where they would have, only later."""
-    batch = lifecycle.RunDir(out / "batch", ("runs.json", "checkpoints"), kind="batch")
-    if batch.holds_run():
-        stored = (batch.path / "runs.json").exists() and batch.read_json("runs.json")
-        if not stored or stored.get("runs") != names:
-            _say("batch/ holds the tunes of other runs: starting the batch again")
-            batch.clear()
-    batch.start(force=False)
-    batch.write_json("runs.json", {"runs": names})
-    return batch
 
 
 def _zn_entry(config, task, zn_result: dict) -> dict:

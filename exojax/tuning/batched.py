@@ -1,19 +1,18 @@
 """R independent tuning runs iterated together: one engine call per iteration scores them all.
 
-A run is what `exojax.tuning.single.run` tunes (Z-N centre, swarm settings, seed, mode) on one or more
-scenarios of a batch (`exojax.engines.scenarios`). Over one scenario it is that tune, step for step: the
-same key (`jax.random.key(seed)`, split as `tuning._Loop` does), the same rollouts (its particles,
-then the swarms' bests rolled out together), the same record of the best set rolled out together,
-the same measurement noise (iteration k reads `control_loop.tuning_stream(k)`, the final
-re-scoring the evaluation stream) and the same final choice, so on the C engine its result
-equals `tuning.run`'s for that run alone.
-Over several scenarios (a cohort's robust set) every particle is rolled out on each, and each
-swarm's fitness is its own fitness (`swarm.to_fitness`: the group's ITAE, or the total in joint
-mode) aggregated over the scenarios by `exojax.core.risk` (mean, max or CVaR): in per-joint mode the
-hip swarm is scored by the aggregate of the hip's ITAE, as over one patient it is scored by the
-hip's ITAE alone. A gain set as a whole (the best rolled out together, the final choice) is
-judged by the aggregate of its total ITAE over the scenarios, the robust objective itself; over
-one scenario both are tuning.run's numbers exactly.
+A run is what `exojax.tuning.single.run` tunes (Z-N centre, swarm settings, seed, mode) on one or
+more scenarios of a batch (`exojax.engines.scenarios`). Over one scenario it is that tune, step for
+step: the same key (`jax.random.key(seed)`, split as `tuning._Loop` does), the same rollouts (its
+particles, then the swarms' bests rolled out together), the same record of the best set rolled out
+together, the same measurement noise (iteration k reads `control_loop.tuning_stream(k)`, the final
+re-scoring the evaluation stream) and the same final choice, so on the C engine its result equals
+`tuning.run`'s for that run alone. Over several scenarios (a cohort's robust set) every particle is
+rolled out on each, and each swarm's fitness is its own fitness (`swarm.to_fitness`: the group's
+ITAE, or the total in joint mode) aggregated over the scenarios by `exojax.core.risk` (mean, max or
+CVaR): in per-joint mode the hip swarm is scored by the aggregate of the hip's ITAE, as over one
+patient it is scored by the hip's ITAE alone. A gain set as a whole (the best rolled out together,
+the final choice) is judged by the aggregate of its total ITAE over the scenarios, the robust
+objective itself; over one scenario both are tuning.run's numbers exactly.
 
 Each engine call's rows are (run, scenario) pairs, each holding that run's rollouts (padded with
 copies of its last to the call's widest run). The swarm updates are jitted once per distinct
@@ -23,8 +22,8 @@ a run's result never depends on who else is in the batch. Any method runs so: a 
 one iteration count and one number of gain groups (K). Every iteration is checkpointed, all
 runs in one checkpoint.
 
-A margin floor (`exojax.control.margin_floor`, one per scenario, or none) weights each rollout's ITAE
-by the floor's factor of its gains before the swarms see it, and the sets are compared by their
+A margin floor (`exojax.control.margin_floor`, one per scenario, or none) weights each rollout's
+ITAE by the floor's factor of its gains before the swarms see it, and the sets are compared by their
 weighted totals, as `tuning.run` does; it is taken for runs over one scenario only.
 """
 

@@ -9,29 +9,35 @@ predicts to finish first; the run directory's files and refusals are `exojax.run
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import pathlib
 import time
 from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 
 from exojax import config as cfg
 from exojax import zn
 from exojax.body.task import Task
-from exojax.control import margin_floor, margins
-from exojax.core import gainset, metrics
-from exojax.core import loop as control_loop
-from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
+from exojax.control import margin_floor
+from exojax.core import gainset
 from exojax.engines import choice as engine_choice
-from exojax.engines.mujoco import rollout as rollout_mujoco
-from exojax.optim import search_space, swarm
+from exojax.optim import swarm
 from exojax.runs import checkpoint, run_dir
+from exojax.tuning import result as result_json
 from exojax.tuning import zn_stage
+from exojax.tuning.iteration import best_gains, bests, make_iteration
+
+# The result's parts, kept under these names for the modules that read them here.
+above_zn = result_json.above_zn
+at_bound = result_json.at_bound
+controller = result_json.controller
+finished_result = result_json.finished_result
+floor_record = result_json.floor_record
+make_result = result_json.make_result
+search_box = result_json.search_box
+stability_margins = result_json.stability_margins
 
 # Where the engine is chosen; kept under these names for the modules that read them here.
 accelerator_present = engine_choice.accelerator_present
@@ -41,140 +47,9 @@ rollouts_per_iteration = engine_choice.rollouts_per_iteration
 throughput_table = engine_choice.throughput_table
 
 
-def make_iteration(
-    task: Task, config: cfg.Config, backend: str, floor: margin_floor.MarginFloor | None = None
-) -> tuple[Callable, Callable]:
-    """`(iteration(state, key, k) -> (state, key, itae), score(state, gain sets (n, K, 3)))`.
-
-    `score` returns (n, K).
-    With a margin `floor` each rollout's fitness is its ITAE times the floor's factor of its
-    gains (`exojax.control.margin_floor`), computed on the host from the state before the rollout (it
-    depends on the gains alone); the ITAE returned stays the rollouts' own.
-    Every iteration also rolls out the swarms' current bests together (the last row of its
-    ITAE): in per-joint mode those bests were each scored beside other swarms' particles, never
-    beside each other, and this is the only score of the set that will be used. Iteration k
-    (0-based) reads the loop's measurement noise of stream `control_loop.tuning_stream(k)`, so a
-    resumed run sees the noise an uninterrupted one did; `score` reads the evaluation stream.
-    """
-    mode, swarm_config = config.run.mode, config.swarm
-    restarts = swarm_config.restarts
-
-    def noise_of(k):
-        return task.noise(control_loop.tuning_stream(k))
-
-    def penalty_of(state):
-        # The floor's factor of every rollout's gains, the bests rolled out together last
-        # (their factor unused by the update); None without a floor, which leaves the fitness
-        # the ITAE itself.
-        if floor is None:
-            return None
-        gains = swarm.to_gains(state.position, mode, state.global_position, restarts)
-        rows = np.concatenate([np.asarray(gains, float), best_gains(state, config)[None]])
-        return floor.factor(rows)
-
-    key_score = jax.random.key(0)  # unused by the scores: the update's draws are discarded
-    if backend == "mjx":
-        from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415  (MJX loads only where it runs)
-
-        groups = gainset.groups_of(config.run.sides)
-        batch = rollouts_per_iteration(mode, swarm_config.particles, groups, restarts)
-        device = rollout_mjx.put(task, config.run.mjx_impl, batch)
-        rollout = jax.vmap(rollout_mjx.make_rollout(task), in_axes=(None, 0))
-
-        @jax.jit
-        def fused(device, state, key, penalty):
-            key, key_update = jax.random.split(key)
-            gains = swarm.to_gains(state.position, mode, state.global_position, restarts)
-            combined = bests(state, config)
-            itae = rollout(device, jnp.concatenate([gains, combined[None]]))
-            weighted = itae if penalty is None else itae * penalty
-            fitness = swarm.to_fitness(weighted[:-1], mode, restarts)
-            return swarm.update(key_update, state, fitness, swarm_config), key, itae
-
-        # Arrays made on the host are uncommitted, the iteration's outputs committed to the
-        # device, and jit compiles once for each: committing every input up front keeps the
-        # whole run to one compiled program.
-        target = jax.devices()[0]
-
-        device = jax.device_put(device, target)
-
-        def iteration(state, key, k=None):
-            # k None: the evaluation stream, the device's own table.
-            noisy = device
-            if k is not None:
-                noisy = rollout_mjx.with_noise(device, jax.device_put(noise_of(k), target))
-            penalty = penalty_of(state)
-            if penalty is not None:
-                penalty = jnp.asarray(penalty, jnp.float32)
-            return fused(noisy, *jax.device_put((state, key, penalty), target))
-
-        def score(state, gain_sets):
-            # Each set runs through the compiled iteration as a swarm whose every rollout is that
-            # set (same shapes, so no second program is built); the update's draws are unused.
-            out = []
-            for gains in gain_sets:
-                position, center = swarm.uniform_position(
-                    jnp.asarray(gains, jnp.float32), mode, swarm_config.particles, restarts
-                )
-                state = state._replace(position=position, global_position=center)
-                out.append(np.asarray(iteration(state, key_score)[2][0]))
-            return np.stack(out)
-
-        return iteration, score
-
-    update = jax.jit(functools.partial(swarm.update, config=swarm_config))
-
-    def host(state, key, k):
-        key, key_update = jax.random.split(key)
-        gains = swarm.to_gains(state.position, mode, state.global_position, restarts)
-        combined = bests(state, config)
-        gains = np.asarray(jnp.concatenate([gains, combined[None]]), float)
-        itae = rollout_mujoco.evaluate(task, gains, noise=noise_of(k))
-        penalty = penalty_of(state)
-        weighted = itae if penalty is None else itae * penalty
-        fitness = swarm.to_fitness(jnp.asarray(weighted[:-1], jnp.float32), mode, restarts)
-        return update(key_update, state, fitness), key, itae
-
-    return host, lambda state, gains: rollout_mujoco.evaluate(task, np.asarray(gains, float))
-
-
-def bests(state, config: cfg.Config) -> jax.Array:
-    """The global best of every swarm as one gain set (K, 3); with restarts, every group's from
-    the start that scored it lowest."""
-    return swarm.best_set(
-        state.global_position, config.run.mode, state.global_fitness, config.swarm.restarts
-    )
-
-
-def best_gains(state, config: cfg.Config) -> np.ndarray:
-    """`bests` on the host, as float64."""
-    return np.asarray(bests(state, config), dtype=float)
-
-
 def swarm_names(mode: str, groups: int = 3) -> tuple[str, ...]:
     """History's name of each swarm: one per joint kind (3) or joint (6), or "total" for one."""
     return ("total",) if mode == "joint" else gainset.group_names(groups)
-
-
-def controller(task: Task) -> dict:
-    """The controller the gains were tuned in, beyond the gains: what a robot must reproduce."""
-    joint = mujoco.mjtObj.mjOBJ_JOINT
-    return {
-        "control_period_s": task.control_dt,
-        "physics_step_s": task.dt,
-        "derivative_tau_s": task.control.derivative_tau,
-        "objective": task.control.objective,
-        "effort_weight": task.control.weight_of_effort,
-        # The loop the gains were tuned in (exojax.control_loop): rate, delay, encoder, noise.
-        "loop": dataclasses.asdict(task.loop),
-        "antiwindup": "conditional_integration",
-        "torque_limit_nm": dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)),
-        # The robot's own joint names (a user's MJCF names them), role by role.
-        "joint_names": {
-            role: mujoco.mj_id2name(task.mj_model, joint, int(j))
-            for role, j in zip(JOINT_NAMES, task.adr.joint, strict=True)
-        },
-    }
 
 
 def empty_history(names) -> dict:
@@ -428,97 +303,3 @@ def _finish(out, loop, score, config, task, choice, zn_gains, zn_result, wall_s)
     )
     run_dir.write(out, result, loop.history)
     return result
-
-
-def finished_result(
-    config, task, choice, gains, itae, zn_itae, zn_result, wall_s, final_set: str
-) -> dict:
-    """result.json's content for the chosen set: `make_result`'s, then which candidate it was,
-    why the engine, the controller it was tuned in and its stability margins."""
-    result = make_result(config, choice.backend, gains, itae, zn_itae, zn_result, wall_s)
-    result["final_set"] = final_set
-    result["backend_why"] = choice.reason
-    result["controller"] = controller(task)
-    result.update(stability_margins(task, config, gains))
-    floor = margin_floor.floor_of(task.control)
-    if floor.on:
-        result["margin_floor"] = floor_record(floor, result["margins"])
-    return result
-
-
-def floor_record(floor: margin_floor.Floor, by_group: dict) -> dict:
-    """result.json's `margin_floor`: the floor the run was held to and whether the chosen set
-    meets it, judged by its own margins (`margins`: refined crossings, every loop stable)."""
-    return {
-        "min_gain_margin_db": floor.min_gain_margin_db,
-        "min_phase_margin_deg": floor.min_phase_margin_deg,
-        "met": not margins.flags(by_group, floor.min_gain_margin_db, floor.min_phase_margin_deg),
-    }
-
-
-def stability_margins(task: Task, config: cfg.Config, gains) -> dict:
-    """{"margins": per gain group, "margin_flags": lines}: the set's stability margins (see
-    `exojax.control.margins`), each joint's loop linearised at poses of the configured gait."""
-    found = margins.of_task(task, gains, config.gait.period, config.zn)
-    return {"margins": found, "margin_flags": margins.flags(found)}
-
-
-def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dict:
-    """result.json's content. Shared sides: gains and ITAE by joint kind (the contract's keys);
-    separate sides: by joint, with `"sides": "separate"`. Z-N is by kind either way, its ITAE
-    there summed over the legs."""
-    zn_itae = np.asarray(zn_itae, float)
-    zn_by_kind = metrics.per_kind(zn_itae) if len(zn_itae) == 6 else zn_itae
-    result = {
-        "method": config.swarm.method,
-        "mode": config.run.mode,
-        "backend": backend,
-        "device": device_name(backend),
-        "gains": gainset.from_array(tuned).to_dict(),
-        "itae": gainset.named(itae, total=True),
-        "zn": {
-            kind: dict(zn_result[kind], itae=float(zn_by_kind[i]))
-            for i, kind in enumerate(JOINT_KINDS)
-        },
-        "zn_itae": gainset.named(zn_itae, total=True),
-        "iterations": config.swarm.iterations,
-        "particles": config.swarm.particles,
-        "restarts": config.swarm.restarts,
-        "seed": config.run.seed,
-        "wall_s": wall_s,
-        "search_box": search_box(config.swarm),
-        "at_bound": at_bound(config, tuned, zn_result),
-        "above_zn": above_zn(itae, zn_itae),
-    }
-    if config.run.sides == "separate":
-        result["sides"] = "separate"
-    return result
-
-
-def search_box(swarm_config) -> dict:
-    """The box the gains were searched in, as factors of the Z-N gains."""
-    if swarm_config.space == "linear":
-        return {"space": "linear", "low": 0.0, "high": swarm_config.bound_scale}
-    return {"space": "log", "low": swarm_config.bound_low, "high": swarm_config.bound_high}
-
-
-def at_bound(config: cfg.Config, tuned, zn_result: dict) -> list[list[str]]:
-    """`[group, gain]` for every tuned gain within 2 % of its box's bound (see
-    `search_space.at_bound`): the optimum may lie outside the box."""
-    groups = len(tuned)
-    center = gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
-    lower, upper = search_space.bounds(np.asarray(center, float), config.swarm)
-    near = np.logical_or(*search_space.at_bound(np.asarray(tuned, float), lower, upper))
-    return [
-        [group, gain]
-        for group, row in zip(gainset.group_names(groups), near, strict=True)
-        for gain, flag in zip(GAIN_NAMES, row, strict=True)
-        if flag
-    ]
-
-
-def above_zn(itae, zn_itae) -> list[str]:
-    """The groups (joint kinds, or joints) whose tuned ITAE ends above their Z-N ITAE: the final
-    set is chosen by its total, so one group may pay for another."""
-    names = gainset.group_names(len(itae))
-    return [n for n, t, z in zip(names, itae, zn_itae, strict=True) if float(t) > float(z)]

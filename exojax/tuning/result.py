@@ -1,0 +1,134 @@
+"""A finished tune's result.json: the chosen set's gains and ITAE beside Z-N's, which candidate
+it was, the engine and why, the controller it was tuned in, its stability margins and the margin
+floor it was held to, the search box and the gains at its bounds."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from exojax import config as cfg
+from exojax import zn
+from exojax.body.task import Task
+from exojax.control import margin_floor, margins
+from exojax.core import gainset, metrics
+from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
+from exojax.engines.choice import device_name
+from exojax.optim import search_space
+
+
+def controller(task: Task) -> dict:
+    """The controller the gains were tuned in, beyond the gains: what a robot must reproduce."""
+    joint = mujoco.mjtObj.mjOBJ_JOINT
+    return {
+        "control_period_s": task.control_dt,
+        "physics_step_s": task.dt,
+        "derivative_tau_s": task.control.derivative_tau,
+        "objective": task.control.objective,
+        "effort_weight": task.control.weight_of_effort,
+        # The loop the gains were tuned in (exojax.control_loop): rate, delay, encoder, noise.
+        "loop": dataclasses.asdict(task.loop),
+        "antiwindup": "conditional_integration",
+        "torque_limit_nm": dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)),
+        # The robot's own joint names (a user's MJCF names them), role by role.
+        "joint_names": {
+            role: mujoco.mj_id2name(task.mj_model, joint, int(j))
+            for role, j in zip(JOINT_NAMES, task.adr.joint, strict=True)
+        },
+    }
+
+
+def finished_result(
+    config, task, choice, gains, itae, zn_itae, zn_result, wall_s, final_set: str
+) -> dict:
+    """result.json's content for the chosen set: `make_result`'s, then which candidate it was,
+    why the engine, the controller it was tuned in and its stability margins."""
+    result = make_result(config, choice.backend, gains, itae, zn_itae, zn_result, wall_s)
+    result["final_set"] = final_set
+    result["backend_why"] = choice.reason
+    result["controller"] = controller(task)
+    result.update(stability_margins(task, config, gains))
+    floor = margin_floor.floor_of(task.control)
+    if floor.on:
+        result["margin_floor"] = floor_record(floor, result["margins"])
+    return result
+
+
+def floor_record(floor: margin_floor.Floor, by_group: dict) -> dict:
+    """result.json's `margin_floor`: the floor the run was held to and whether the chosen set
+    meets it, judged by its own margins (`margins`: refined crossings, every loop stable)."""
+    return {
+        "min_gain_margin_db": floor.min_gain_margin_db,
+        "min_phase_margin_deg": floor.min_phase_margin_deg,
+        "met": not margins.flags(by_group, floor.min_gain_margin_db, floor.min_phase_margin_deg),
+    }
+
+
+def stability_margins(task: Task, config: cfg.Config, gains) -> dict:
+    """{"margins": per gain group, "margin_flags": lines}: the set's stability margins (see
+    `exojax.control.margins`), each joint's loop linearised at poses of the configured gait."""
+    found = margins.of_task(task, gains, config.gait.period, config.zn)
+    return {"margins": found, "margin_flags": margins.flags(found)}
+
+
+def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dict:
+    """result.json's content. Shared sides: gains and ITAE by joint kind (the contract's keys);
+    separate sides: by joint, with `"sides": "separate"`. Z-N is by kind either way, its ITAE
+    there summed over the legs."""
+    zn_itae = np.asarray(zn_itae, float)
+    zn_by_kind = metrics.per_kind(zn_itae) if len(zn_itae) == 6 else zn_itae
+    result = {
+        "method": config.swarm.method,
+        "mode": config.run.mode,
+        "backend": backend,
+        "device": device_name(backend),
+        "gains": gainset.from_array(tuned).to_dict(),
+        "itae": gainset.named(itae, total=True),
+        "zn": {
+            kind: dict(zn_result[kind], itae=float(zn_by_kind[i]))
+            for i, kind in enumerate(JOINT_KINDS)
+        },
+        "zn_itae": gainset.named(zn_itae, total=True),
+        "iterations": config.swarm.iterations,
+        "particles": config.swarm.particles,
+        "restarts": config.swarm.restarts,
+        "seed": config.run.seed,
+        "wall_s": wall_s,
+        "search_box": search_box(config.swarm),
+        "at_bound": at_bound(config, tuned, zn_result),
+        "above_zn": above_zn(itae, zn_itae),
+    }
+    if config.run.sides == "separate":
+        result["sides"] = "separate"
+    return result
+
+
+def search_box(swarm_config) -> dict:
+    """The box the gains were searched in, as factors of the Z-N gains."""
+    if swarm_config.space == "linear":
+        return {"space": "linear", "low": 0.0, "high": swarm_config.bound_scale}
+    return {"space": "log", "low": swarm_config.bound_low, "high": swarm_config.bound_high}
+
+
+def at_bound(config: cfg.Config, tuned, zn_result: dict) -> list[list[str]]:
+    """`[group, gain]` for every tuned gain within 2 % of its box's bound (see
+    `search_space.at_bound`): the optimum may lie outside the box."""
+    groups = len(tuned)
+    center = gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
+    lower, upper = search_space.bounds(np.asarray(center, float), config.swarm)
+    near = np.logical_or(*search_space.at_bound(np.asarray(tuned, float), lower, upper))
+    return [
+        [group, gain]
+        for group, row in zip(gainset.group_names(groups), near, strict=True)
+        for gain, flag in zip(GAIN_NAMES, row, strict=True)
+        if flag
+    ]
+
+
+def above_zn(itae, zn_itae) -> list[str]:
+    """The groups (joint kinds, or joints) whose tuned ITAE ends above their Z-N ITAE: the final
+    set is chosen by its total, so one group may pay for another."""
+    names = gainset.group_names(len(itae))
+    return [n for n, t, z in zip(names, itae, zn_itae, strict=True) if float(t) > float(z)]
