@@ -9,7 +9,8 @@ For notebooks (see `exojax.api`)::
     metrics = exojax.evaluate(result, "experiments/quick.toml")
 
 `import exojax` stays light: jax and MuJoCo load only when a tune or an evaluation runs. The
-driver and the evaluation themselves are the modules `exojax.tuning.single` and `exojax.evaluation`.
+driver and the evaluation themselves are `exojax.tuning` and `exojax.evaluation`; the house's
+layers are listed in `exojax.layers`.
 """
 
 import importlib

@@ -106,7 +106,7 @@ def tune(
     progress: Callable[[int, int, dict, float], None] | None = None,
     zn_progress: Callable[[int, int, dict], None] | None = None,
 ) -> Result:
-    """Tune a configuration: Z-N, then the swarms; `exojax.tuning.single.run` with a notebook's defaults.
+    """Tune a configuration: Z-N, then the swarms; `exojax.tuning.run` with a notebook's defaults.
 
     Args:
         config: a Config, or the path of an experiment TOML or a run's config.json.
@@ -118,7 +118,7 @@ def tune(
     Returns:
         The Result (result.json's content).
     """
-    from exojax.tuning import single as tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
+    from exojax import tuning  # noqa: PLC0415  (jax, MuJoCo: only once a tune runs)
 
     config = load_config(config)
     report = {"progress": progress, "zn_progress": zn_progress}

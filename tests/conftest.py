@@ -98,7 +98,7 @@ def stop_and_resume():
     returns (whole result, resumed result, whole history.json, resumed history.json)."""
     import json  # noqa: PLC0415
 
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
     def run(config, folder, stop_after=2, zn_result=None):
         whole = tuning.run(config, folder / "whole", zn_result=zn_result)

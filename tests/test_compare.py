@@ -13,6 +13,7 @@ import pytest
 from exojax import cli
 from exojax.core.joints import JOINT_KINDS, JOINT_NAMES
 from exojax.experiments import compare, render, report
+from exojax.tuning import result as tuning_result
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SEEDS = 2
@@ -164,7 +165,6 @@ def test_report_has_every_methods_margins_flags_and_bounds(tiny):
     joint kind, the sets flagged and the gains at a bound, per method."""
     from exojax import config as cfg
     from exojax.core import gainset
-    from exojax.tuning import single as tuning
 
     config, out, results, text = tiny
     for method in ("pso", "apso"):
@@ -174,7 +174,7 @@ def test_report_has_every_methods_margins_flags_and_bounds(tiny):
                 assert run[key] == kept[key], (method, key)
     zn = results["methods"]["zn"][0]
     loaded = cfg.load(config)
-    expected = tuning.stability_margins(
+    expected = tuning_result.stability_margins(
         cfg.build_task(loaded), loaded, gainset.from_table(zn["gains"])
     )
     assert zn["margins"] == json.loads(json.dumps(expected["margins"]))
@@ -256,10 +256,10 @@ def test_margins_summary_counts_flags_bounds_and_infinite_margins():
 
 def test_a_run_without_kept_margins_gets_them_computed(tiny):
     """A tune's result.json written before margins were kept: the comparison computes them as
-    `tuning.finished_result` would have, and at_bound as `tuning.at_bound`; kept ones are read."""
+    `exojax.tuning.result.finished_result` would have, and at_bound as
+    `exojax.tuning.result.at_bound`; kept ones are read."""
     from exojax import config as cfg
     from exojax.core import gainset
-    from exojax.tuning import single as tuning
 
     config, out, results, _ = tiny
     run = results["methods"]["apso"][0]
@@ -272,7 +272,7 @@ def test_a_run_without_kept_margins_gets_them_computed(tiny):
     sentinel = {**kept, "margins": {"hip": "kept"}, "margin_flags": ["kept"], "at_bound": []}
     assert compare._checks(loaded, task, sentinel, results["zn"])["margins"] == {"hip": "kept"}
     assert (
-        tuning.at_bound(loaded, gainset.from_table(kept["gains"]).values, results["zn"])
+        tuning_result.at_bound(loaded, gainset.from_table(kept["gains"]).values, results["zn"])
         == (kept["at_bound"])
     )
 
@@ -411,9 +411,9 @@ def _without(record: dict, *keys) -> dict:
 
 def test_batched_tunes_equal_the_tunes_run_one_by_one(tiny, tmp_path):
     """The comparison tunes every method and seed together, yet each run directory's result and
-    history are those `tuning.run` gives that run alone (the seconds aside)."""
+    history are those `exojax.tuning.run` gives that run alone (the seconds aside)."""
     from exojax import config as cfg
-    from exojax.tuning import single as tuning
+    from exojax import tuning
 
     _, out, results, _ = tiny
     for method in ("pso", "apso"):

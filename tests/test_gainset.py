@@ -21,7 +21,8 @@ LIMITS = {"hip_l": 100.0, "knee_l": 100.0, "ankle_l": 60.0} | {
 
 
 def _result(values, sides="shared"):
-    """result.json's content as `tuning.make_result` writes it, with the controller."""
+    """result.json's content as `exojax.tuning.result.make_result` writes it, with the
+    controller."""
     result = {
         "method": "apso",
         "iterations": 3,

@@ -344,7 +344,7 @@ def test_a_resume_refuses_a_gait_file_changed_since_the_run_started(tmp_path, ca
     """config.json names the gait file by path; its content is recorded too, so a kill, an edit of
     the file and --resume is one line and exit 2 (the run untouched), and the restored file
     resumes."""
-    from exojax.tuning import single as tuning
+    from exojax import tuning
 
     gait = tmp_path / "gait.csv"
     original = (ROOT / "experiments" / "example_gait.csv").read_text()

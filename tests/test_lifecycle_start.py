@@ -8,11 +8,10 @@ import shutil
 
 import pytest
 
-from exojax import cli, zn
+from exojax import cli, tuning, zn
 from exojax import config as cfg
 from exojax.cohort import pipeline as cohort
 from exojax.runs import lifecycle
-from exojax.tuning import single as tuning
 
 TINY = "[run]\nsteps = 100\nbackend = 'mujoco'\n[swarm]\nparticles = 3\niterations = 1\n"
 # Z-N settings whose search gives up at Kp = 0.4, long before the joints oscillate.

@@ -179,34 +179,37 @@ def test_a_run_held_to_a_floor_resumes_to_the_same_gains(tmp_path, backend, size
 
 
 def test_batched_runs_hold_a_run_to_its_floor_as_the_tuner_does(tunes):
-    """The quick tune through exojax.batched_runs (as compare and the methods study run it):
+    """The quick tune through exojax.tuning.loop (as compare and the methods study run it):
     with the scenario's floor it ends with the held tune's gains, without it with the plain
     tune's, and the two differ (the floor changed the outcome)."""
     from exojax import zn  # noqa: PLC0415
-    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
+    from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
 
     plain, _, held, tmp = tunes
     assert plain["gains"] != held["gains"]
     run_config = config.load(tmp / "held" / "config.json")
     task = config.build_task(run_config)
     centre = zn.zn_array(json.loads((tmp / "held" / "zn.json").read_text()))
-    run = batched_runs.Run((0,), run_config.swarm, run_config.run.seed, centre, run_config.run.mode)
+    run = tuning_loop.Run((0,), run_config.swarm, run_config.run.seed, centre, run_config.run.mode)
     floor = margin_floor.MarginFloor.of_task(task, run_config.gait.period, run_config.zn)
     for floors, expect in (([floor], held), (None, plain)):
-        (outcome,) = batched_runs.run([task], [run], floors=floors)
+        (outcome,) = tuning_loop.run([task], [run], floors=floors)
         np.testing.assert_array_equal(outcome.gains, gainset.from_table(expect["gains"]).values)
         np.testing.assert_array_equal(outcome.itae, [expect["itae"][k] for k in JOINT_KINDS])
         assert outcome.final_set == expect["final_set"]
 
 
 def test_the_mjx_iteration_hands_its_swarms_the_weighted_fitness(tmp_path):
-    """On MJX the factor reaches the fused update: after the first iteration every particle's
-    best fitness is its rollout's ITAE times its gains' factor (Z-N-seeded swarms start below a
-    30 deg floor, so the factor is above 1 somewhere and the test can tell the two apart)."""
+    """On MJX the factor reaches the update: after the first iteration every particle's best
+    fitness is its rollout's ITAE times its gains' factor, weighed in float32 (Z-N-seeded swarms
+    start below a 30 deg floor, so the factor is above 1 somewhere and the test can tell the two
+    apart)."""
     import jax.numpy as jnp  # noqa: PLC0415
 
+    from exojax.core import loop as control_loop  # noqa: PLC0415
+    from exojax.engines import scenarios  # noqa: PLC0415
     from exojax.optim import swarm  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
 
     path = tmp_path / "c.toml"
     path.write_text(
@@ -216,14 +219,23 @@ def test_the_mjx_iteration_hands_its_swarms_the_weighted_fitness(tmp_path):
     run_config = config.load(path)
     task = config.build_task(run_config)
     floor = margin_floor.MarginFloor.of_task(task, PERIOD, run_config.zn)
-    loop = tuning._Loop(run_config, ZN, floor)
-    iteration, _ = tuning.make_iteration(task, run_config, "mjx", floor)
-    state, _, itae = iteration(loop.state, loop.key, 0)
     mode = run_config.run.mode
-    rolled = swarm.to_gains(loop.state.position, mode, loop.state.global_position)
-    factor = floor.factor(np.asarray(rolled, float))
+    run = tuning_loop.Run((0,), run_config.swarm, run_config.run.seed, ZN, mode)
+    batch, first = tuning_loop.Batch([run]), tuning_loop.Batch([run]).state_of(0)
+    width = max(run.rollouts, tuning_loop.CANDIDATES)
+    score = scenarios.make_evaluator(scenarios.stack([task]), "mjx", "jax", width, one_call=False)
+    floors = tuning_loop._Floors([floor], "mjx")
+    iterations = tuning_loop._Iterations(batch, [run], [(0, 0)], score, width, floors)
+    assert not iterations.iterate(None, 0, 1, None, 0.0)  # one of two iterations
+    rolled = np.asarray(swarm.to_gains(first.position, mode, first.global_position), float)
+    factor = floor.factor(rolled)
     assert factor.max() > 1.5
-    itae = np.asarray(itae[:-1], float)
-    weighted = swarm.to_fitness(jnp.asarray(itae * factor, jnp.float32), mode)
-    np.testing.assert_allclose(state.best_fitness, weighted, rtol=1e-6)
+    rows = np.concatenate([rolled, rolled[-1:]])[None]
+    itae = score(
+        np.concatenate([rows, np.repeat(rows[:, -1:], width - rows.shape[1], 1)], 1),
+        control_loop.tuning_stream(0),
+    )[0, : len(rolled)]
+    weighted = jnp.asarray(itae, jnp.float32) * jnp.asarray(factor, jnp.float32)
+    state = batch.state_of(0)
+    np.testing.assert_allclose(state.best_fitness, swarm.to_fitness(weighted, mode), rtol=1e-6)
     assert not np.allclose(state.best_fitness, swarm.to_fitness(jnp.asarray(itae), mode))

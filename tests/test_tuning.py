@@ -167,8 +167,7 @@ def test_pso_baseline_runs(tmp_path):
 def test_stopped_run_resumes_to_the_same_gains(tmp_path, backend, size):
     """A run stopped after some iterations and resumed ends with an uninterrupted run's gains,
     on the C engine and on MJX (whose loop queues the next iteration ahead of the checkpoint)."""
-    from exojax import config
-    from exojax.tuning import single as tuning
+    from exojax import config, tuning
 
     cfg = config.load(_config(tmp_path, backend=backend, **size))
     whole = tuning.run(cfg, tmp_path / "whole")
@@ -207,9 +206,8 @@ def test_a_run_in_a_noisy_loop_resumes_to_the_same_gains(tmp_path, stop_and_resu
 def test_auto_resume_stays_on_the_engine_the_run_started_on(tmp_path, monkeypatch):
     """A run `auto` put on the C engine resumes there where JAX now sees an accelerator (whose
     figures would pick MJX); naming the other engine is refused with one line."""
-    from exojax import config
+    from exojax import config, tuning
     from exojax.runs import run_dir
-    from exojax.tuning import single as tuning
 
     cfg = config.load(_config(tmp_path, iterations=3, backend="auto"))
     assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
@@ -237,8 +235,7 @@ SLOW_MJX = {
 def test_auto_takes_the_engine_the_figures_predict(tmp_path, monkeypatch):
     """With an accelerator and figures where MJX is far slower at this batch, auto takes the C
     engine, and run.json says why with both predictions."""
-    from exojax import config
-    from exojax.tuning import single as tuning
+    from exojax import config, tuning
 
     monkeypatch.setattr(engine_choice, "accelerator_present", lambda: True)
     monkeypatch.setattr(engine_choice, "device_name", lambda backend: "gpu:Card")
@@ -364,9 +361,9 @@ def test_kill_9_then_resume_equals_uninterrupted(tmp_path):
 
 
 def test_mjx_backend_end_to_end_compiles_its_iteration_once(tmp_path):
-    """The tuner runs on the MJX backend at a tiny size, and the fused iteration (rollout and
-    update in one program) is compiled once for the whole run, final re-scores included: a
-    host array passed where a device one was would compile it again (seen: three times)."""
+    """The tuner runs on the MJX backend at a tiny size, and the rollout program is compiled
+    once for the whole run, final re-scores included (one evaluator of one width): a host array
+    passed where a device one was, or a second width, would compile it again."""
     import logging
 
     import jax
@@ -375,7 +372,7 @@ def test_mjx_backend_end_to_end_compiles_its_iteration_once(tmp_path):
 
     class Compiles(logging.Handler):
         def emit(self, record):
-            if record.getMessage().startswith("Compiling jit(fused)"):
+            if record.getMessage().startswith("Compiling jit(rollout)"):
                 compiled.append(record.getMessage())
 
     handler = Compiles()
@@ -476,8 +473,7 @@ def test_separate_sides_resume_to_the_same_gains(separate_run, tmp_path, mode, s
 def test_a_run_started_before_sides_existed_resumes(tmp_path):
     """A config.json written before `run.sides` existed (no such key) resumes as the shared run
     it was, instead of being refused as another configuration."""
-    from exojax import config
-    from exojax.tuning import single as tuning
+    from exojax import config, tuning
 
     cfg = config.load(_config(tmp_path, steps=100, particles=3, iterations=2))
     assert tuning.run(cfg, tmp_path / "run", stop_after=1) == {}
@@ -493,8 +489,7 @@ def test_spso_and_cmaes_tune_and_resume_with_restarts(tmp_path, method):
     """SPSO and CMA-ES tune through the same driver with 2 restarts (result keys present), and a
     run stopped after one iteration resumes to an uninterrupted run's gains (CMA-ES's state,
     evosax's inside, is restored as the type it was saved as)."""
-    from exojax import config
-    from exojax.tuning import single as tuning
+    from exojax import config, tuning
 
     path = _config(tmp_path, steps=100, particles=4, iterations=3, method=method)
     cfg = config.override(config.load(path), restarts=2)

@@ -16,14 +16,13 @@ import numpy as np
 import pytest
 import yaml
 
-from exojax import cli
+from exojax import cli, tuning
 from exojax import config as cfg
 from exojax.body import addresses, model, user_model
 from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.runs import gains_files
-from exojax.tuning import single as tuning
 
 MODELS = pathlib.Path(__file__).resolve().parent / "models"
 LEGS_XML = MODELS / "hanging_legs.xml"

@@ -14,13 +14,12 @@ import numpy as np
 import pytest
 
 from exojax import config as cfg
-from exojax import zn
+from exojax import tuning, zn
 from exojax.body import addresses, anthropometry, model, task
 from exojax.control import linear_loop
 from exojax.core.joints import JOINT_KINDS
 from exojax.engines.mujoco import native
 from exojax.engines.mujoco import rollout as rollout_mujoco
-from exojax.tuning import single as tuning
 
 PENDULUM = pathlib.Path(__file__).parent / "models" / "pendulum.xml"
 DT = 0.002

@@ -65,7 +65,7 @@ def tune(args) -> int:
         args.out,
         resume=args.resume,
         force=args.force,
-        progress=lambda k, total, seconds: report(k, total, {"s/iteration": seconds}),
+        progress=lambda k, total, seconds, *_: report(k, total, {"s/iteration": seconds}),
         zn_progress=progress.callback("Z-N (patients)"),
     )
     print(

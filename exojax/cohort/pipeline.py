@@ -6,7 +6,7 @@ Stages:
    the one horizon, all checked before a file is written (`plan`);
 2. Z-N for every scenario (the default subject, the training and the held-out patients), all
    searches in lockstep (`zn.run_zn_many`), each kept in patients/<id>/zn.json;
-3. one `exojax.tuning.batched` batch: every scenario's own tune (`per_patient`; the held-out
+3. one `exojax.tuning.loop` batch: every scenario's own tune (`per_patient`; the held-out
    patients' only as the reference) and the robust set over the training patients, all scored
    in one engine call per iteration and checkpointed every iteration;
 4. the schedule, fitted to the training patients' own gains, each gain's model chosen by
@@ -21,7 +21,7 @@ few more cycles than `[gait] cycles`.
 
 Held-out patients are never scored for the robust set or the schedule: the robust run's
 scenarios are the training patients', its Z-N centre theirs, and its key its own; a run's result
-never depends on the others of its batch (`batched_runs`), so changing who is held out changes
+never depends on the others of its batch (`exojax.tuning.loop`), so changing who is held out changes
 neither (a test holds it).
 """
 
@@ -44,7 +44,7 @@ from exojax.control import margin_floor
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
 from exojax.runs import lifecycle, run_dir
-from exojax.tuning import batched as batched_runs
+from exojax.tuning import loop as tuning_loop
 from exojax.tuning import zn_stage as zn_record
 
 # What a cohort run writes: a tune's record of the run (config.json, run.json, the checkpoints)
@@ -116,7 +116,7 @@ def plan(config: cfg.Config) -> Plan:
     """
     cohort = config.cohort
     if margin_floor.floor_of(config.control).on:
-        # batched_runs takes a floor for runs of one scenario; a cohort's robust set spans many.
+        # the tuning loop takes a floor for runs of one scenario; a cohort's robust set spans many.
         raise CohortError(
             "a cohort does not hold its tunes to a margin floor: set [control]"
             " min_gain_margin_db and min_phase_margin_deg to 0 (the margins are still reported)"
@@ -200,7 +200,7 @@ def _zn_gains(zn_result: dict, groups: int) -> np.ndarray:
     return gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
 
 
-def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[batched_runs.Run], dict]:
+def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[tuning_loop.Run], dict]:
     """The batch's runs and what each is: {"per_patient": {id: run index}, "robust": index}."""
     config, cohort = plan_.config, plan_.config.cohort
     groups = gainset.groups_of(plan_.configs[DEFAULT_ID].run.sides)
@@ -209,7 +209,7 @@ def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[batched_runs.Run], di
         for s, p in enumerate(plan_.scenarios):
             which["per_patient"][p.id] = len(runs)
             runs.append(
-                batched_runs.Run(
+                tuning_loop.Run(
                     (s,),
                     config.swarm,
                     patient_seed(config.run.seed, p.id),
@@ -225,7 +225,7 @@ def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[batched_runs.Run], di
         )
         which["robust"] = len(runs)
         runs.append(
-            batched_runs.Run(
+            tuning_loop.Run(
                 tuple(train),
                 config.swarm,
                 robust_seed(config.run.seed),
@@ -264,7 +264,7 @@ def run(
         zn_results = zn_stage(plan_, out, zn_progress)
     runs, which = make_runs(plan_, zn_results)
     with run_directory.checkpoints() as checkpoints:
-        outcomes = batched_runs.run(
+        outcomes = tuning_loop.run(
             tasks, runs, checkpoints, choice.backend, config.run.mjx_impl, progress, stop_after
         )
     if outcomes is None:

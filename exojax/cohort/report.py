@@ -14,8 +14,9 @@ from exojax.body import anthropometry
 from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
+from exojax.engines import choice as engine_choice
 from exojax.runs import export, jsonio, markdown
-from exojax.tuning import single as tuning
+from exojax.tuning import result as tuning_result
 
 
 def _split_of(plan_, patient_id: str) -> str:
@@ -70,7 +71,7 @@ def result(plan_, choice, zn_results, outcomes, which, answers) -> dict:
         "per_patient": per_patient,
         "backend": choice.backend,
         "backend_why": choice.reason,
-        "device": tuning.device_name(choice.backend),
+        "device": engine_choice.device_name(choice.backend),
         "held_out": {
             method: {
                 pid: {"gains": gainset.from_array(answers["gains"][method][pid]).to_dict(), **s}
@@ -120,7 +121,7 @@ def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, p
     """patients/<id>/result.json and gains.yaml, shaped as a tune's."""
     folder.mkdir(parents=True, exist_ok=True)
     zn_result = json.loads((folder / "zn.json").read_text())
-    one = tuning.make_result(
+    one = tuning_result.make_result(
         config,
         result_["backend"],
         outcome.gains,
@@ -131,7 +132,7 @@ def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, p
     )
     one["seed"] = result_["per_patient"][pid]["seed"]
     one["final_set"] = outcome.final_set
-    one["controller"] = tuning.controller(cfg.build_task(config))
+    one["controller"] = tuning_result.controller(cfg.build_task(config))
     jsonio.write_json(folder / "result.json", one)
     jsonio.write_json(folder / "history.json", outcome.history)
     (folder / "gains.yaml").write_text(export.gains_yaml(one))

@@ -12,7 +12,7 @@ The contract, on both engines:
 
 Row s of the gains runs on scenario s; K is 3 or 6 as for `exojax.body.task`. `stream` is the loop's
 measurement-noise stream every scenario reads (`task.noise(stream)`): tuning iteration k reads
-`control_loop.tuning_stream(k)`, as `exojax.tuning.single` does; None reads the evaluation stream.
+`control_loop.tuning_stream(k)`, as `exojax.tuning.tune` does; None reads the evaluation stream.
 
 One horizon: scenarios of different gait periods run the same T steps (a fixed duration, the
 same for every scenario); a periodic reference simply continues past its cycles. ITAE weighs

@@ -6,8 +6,8 @@
 One Z-N stage seeds every run. PSO (the paper's baseline: w = 1.2, c1 = c2 = 2) and APSO run K seeds
 each, seeds s0 .. s0 + K - 1 with s0 the config's `run.seed`; seed s starts both swarms from the
 same particles, so each seed is a paired comparison. The 2K tunes are iterated together by
-`exojax.tuning.batched`, one engine call per iteration scoring every run's particles (on a GPU K
-seeds cost about one), each ending exactly where `exojax.tuning.single.run` ends it alone on the C
+`exojax.tuning.loop`, one engine call per iteration scoring every run's particles (on a GPU K
+seeds cost about one), each ending exactly where `exojax.tuning.run` ends it alone on the C
 engine. Every final gain set (and Z-N's) is then re-simulated over the full horizon with
 `exojax.evaluation.simulate` on the C engine, the function `python -m exojax evaluate` runs, and
 only those numbers enter the report: the paper's Table 3 (gains) and Table 5 (max and mean error,
@@ -169,14 +169,14 @@ def _zn_entry(config, task, zn_result: dict) -> dict:
     both sides) and its stability margins in the tuned loop, as a tune's result holds them."""
     from exojax import zn  # noqa: PLC0415
     from exojax.core import gainset  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
     zn_gains = gainset.GainSet(zn.zn_array(zn_result))
     zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides))
     return {
         "seed": None,
         "gains": zn_gains.to_dict(),
-        **tuning.stability_margins(task, config, zn_gains),
+        **tuning_result.stability_margins(task, config, zn_gains),
     }
 
 

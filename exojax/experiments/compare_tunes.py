@@ -97,32 +97,32 @@ def tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict,
 
 def checks(config, task, result: dict, zn_result: dict) -> dict:
     """A tuned set's stability margins, their flags and its gains at the box's bounds: as
-    result.json holds them (`tuning.finished_result` writes them), else, for a run finished
-    before they were kept, computed as it would have."""
+    result.json holds them (`exojax.tuning.result.finished_result` writes them), else, for a
+    run finished before they were kept, computed as it would have."""
     from exojax.core import gainset  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
     gains = gainset.from_table(result["gains"])
     found = (
         {k: result[k] for k in ("margins", "margin_flags")}
         if "margins" in result
-        else tuning.stability_margins(task, config, gains)
+        else tuning_result.stability_margins(task, config, gains)
     )
     at_bound = result.get("at_bound")
     if at_bound is None:
-        at_bound = tuning.at_bound(config, gains.values, zn_result)
+        at_bound = tuning_result.at_bound(config, gains.values, zn_result)
     return {**found, "at_bound": at_bound}
 
 
 def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_after) -> bool:
-    """The tunes `configs` ({name: config}) iterated together by `exojax.tuning.batched`, one
-    engine call per iteration, each ending where `tuning.run` ends it alone; their run
-    directories runs/<name>/ written as `tuning.run` writes them. Checkpointed every iteration
-    in batch/; False where `stop_after` ended them."""
+    """The tunes `configs` ({name: config}) iterated together by `exojax.tuning.loop`, one
+    engine call per iteration, each ending where `exojax.tuning.run` ends it alone; their run
+    directories runs/<name>/ written as `exojax.tuning.run` writes them. Checkpointed every
+    iteration in batch/; False where `stop_after` ended them."""
     from exojax.runs import run_dir  # noqa: PLC0415
-    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
+    from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
     from exojax.tuning import on_task  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
     choices = prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
@@ -130,7 +130,7 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
     centre = on_task.zn_centre(zn_result, first.run.sides)
     # Every run is scored on the one task (scenario 0): runs as scenarios of one model.
     runs = [
-        batched_runs.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()
+        tuning_loop.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()
     ]
     batch = batch_directory(out, list(configs))
     say(f"{len(runs)} tunes ({', '.join(configs)}) in one engine call per iteration")
@@ -141,7 +141,7 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
         return False
     for (name, run_config), outcome in zip(configs.items(), outcomes, strict=True):
         wall_s = outcome.history["elapsed_s"][-1]  # the batch's, shared by its runs
-        result = tuning.finished_result(
+        result = tuning_result.finished_result(
             run_config,
             task,
             choices[name],
@@ -157,10 +157,10 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
 
 
 def prepare_runs(out: pathlib.Path, configs: dict, zn_result: dict) -> dict:
-    """Each run directory as `tuning.run` prepares it (config.json, run.json, zn.json), or on a
-    resume checked with its refusals (another configuration, a changed input file, another
+    """Each run directory as `exojax.tuning.run` prepares it (config.json, run.json, zn.json), or
+    on a resume checked with its refusals (another configuration, a changed input file, another
     engine); {name: the engine's Choice}."""
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
     from exojax.tuning import zn_stage as zn_record  # noqa: PLC0415
 
     choices = {}

@@ -10,8 +10,8 @@ noise, torque-rate limit). On each, one Z-N stage seeds every run, and every swa
 N seeds (seeds 0 .. N - 1; seed s starts every method from the same key, so each seed is a
 paired comparison) at one budget: P particles x K iterations (CMA-ES: a population of P, one
 generation an iteration), every run also rolling its swarms' bests out together once an
-iteration. All runs of a problem are iterated together by `exojax.tuning.batched`, one engine
-call per iteration, each ending where `exojax.tuning.single.run` would end it alone (on the C
+iteration. All runs of a problem are iterated together by `exojax.tuning.loop`, one engine
+call per iteration, each ending where `exojax.tuning.run` would end it alone (on the C
 engine, to the bit), and checkpointed every iteration. --steps T sets the horizon in physics steps
 (2 ms on the paper's problem, 1 ms on the hardware one); 0 keeps the file's (the full 8 s).
 
@@ -133,7 +133,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
     study.json content, read back where it was finished earlier; None where `stop_after` ended
     the batch."""
     from exojax import config as cfg  # noqa: PLC0415
-    from exojax.tuning import batched as batched_runs  # noqa: PLC0415
+    from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
     from exojax.tuning import on_task  # noqa: PLC0415
 
     folder = out / name
@@ -146,7 +146,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
     centre = on_task.zn_centre(zn_result, config.run.sides)
     labels = [(m, s) for m in mr.RUN_METHODS for s in seeds]
     runs = [
-        batched_runs.Run(
+        tuning_loop.Run(
             (0,),
             cfg.override(config, method=m).swarm,
             s,
@@ -208,7 +208,7 @@ def _entry(config, zn_result: dict, gains, total: float) -> dict:
     from exojax import evaluation  # noqa: PLC0415
     from exojax.control import margins  # noqa: PLC0415
     from exojax.core import gainset  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
     metrics, _ = evaluation.simulate(config, gains, "mujoco")
     return {
@@ -220,7 +220,7 @@ def _entry(config, zn_result: dict, gains, total: float) -> dict:
         "margins": metrics["margins"],
         "worst_margins": list(margins.worst(metrics["margins"])),
         "margin_flags": metrics["margin_flags"],
-        "at_bound": tuning.at_bound(config, gains, zn_result),
+        "at_bound": tuning_result.at_bound(config, gains, zn_result),
         "diverged": bool(metrics.get("diverged", False)),
     }
 

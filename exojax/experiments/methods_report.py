@@ -217,7 +217,7 @@ def report_markdown(results: dict) -> str:
         f"method, {sizes['particles'] * sizes['iterations']} candidate rollouts per run plus the "
         "swarms' bests rolled out together once an iteration. CMA-ES's population is the "
         "particle count, one generation an iteration. All runs of a problem were iterated "
-        "together (`exojax.tuning.batched`), one engine call per iteration.",
+        "together (`exojax.tuning.loop`), one engine call per iteration.",
         "",
         "Total ITAE: the final set's, re-scored on the evaluation noise stream. p: two-sided "
         "Wilcoxon signed-rank over the paired seeds against APSO (Z-N's one set paired with "

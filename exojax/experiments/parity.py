@@ -18,6 +18,7 @@ import sys
 import numpy as np
 
 from exojax import config as cfg
+from exojax.engines import choice as engine_choice
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench.measure import particle_gains
 from exojax.experiments.bench.options import impl_argument, option_argument, set_options
@@ -39,7 +40,6 @@ def _main(argv) -> int:
         check_output_file(args.out)
 
     from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=args.steps))
     options = set_options(task.mj_model.opt, args.option)
@@ -49,7 +49,7 @@ def _main(argv) -> int:
     mjx = rollout_mjx.evaluate(task, gains.astype(np.float32), device)
     rel = np.abs(mjx - c_engine) / np.abs(c_engine)
     report = {
-        "device": tuning.device_name("mjx"),
+        "device": engine_choice.device_name("mjx"),
         "steps": task.steps,
         "particles": args.particles,
         "options": options,

@@ -20,6 +20,7 @@ import re
 import sys
 
 from exojax import config as cfg
+from exojax.engines import choice as engine_choice
 from exojax.experiments.bench.options import impl_argument
 from exojax.runs import lifecycle
 from exojax.runs.args import OneLineParser, check_output_file, positive_int
@@ -153,8 +154,6 @@ def _main(argv) -> int:
     if args.out is not None:
         check_output_file(args.out)
 
-    from exojax.tuning import single as tuning  # noqa: PLC0415
-
     task = cfg.build_task(cfg.override(cfg.default_config(), steps=2))
     jaxpr, compiled = traced_step(task, args.impl)
     jaxpr_ops = jaxpr_counts(jaxpr)
@@ -162,7 +161,7 @@ def _main(argv) -> int:
     by_depth = hlo_counts_by_loop_depth(compiled)
     rollout_by_depth = hlo_counts_by_loop_depth(compiled_rollout(task, args.impl, args.batch))
     report = {
-        "device": tuning.device_name("mjx"),
+        "device": engine_choice.device_name("mjx"),
         "mjx_impl": args.impl,
         "jax_operations": sum(jaxpr_ops.values()),
         "loops": {k: jaxpr_ops[k] for k in ("while", "scan", "cond")},

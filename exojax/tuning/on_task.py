@@ -3,7 +3,7 @@ methods study's batch (`exojax.experiments.compare`, `exojax.experiments.methods
 
 Every run is scored on the one task (scenario 0), its Z-N centre the task's own Z-N gains, and
 each rollout's ITAE weighted by the configuration's margin floor (`exojax.control.margin_floor`)
-before the swarms see it, as `exojax.tuning.single.run` holds a tune alone to it.
+before the swarms see it, as `exojax.tuning.run` holds a tune alone to it.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from exojax.body.task import Task
 from exojax.control import margin_floor
 from exojax.core import gainset
 from exojax.runs import checkpoint, progress
-from exojax.tuning import batched
+from exojax.tuning import loop as tuning_loop
 
 
 def zn_centre(zn_result: dict, sides: str) -> np.ndarray:
@@ -29,23 +29,23 @@ def zn_centre(zn_result: dict, sides: str) -> np.ndarray:
 def run(
     task: Task,
     config,
-    runs: Sequence[batched.Run],
+    runs: Sequence[tuning_loop.Run],
     checkpoints: checkpoint.Checkpoints | None,
     backend: str,
     label: str,
     stop_after: int | None = None,
-) -> list[batched.Outcome] | None:
+) -> list[tuning_loop.Outcome] | None:
     """`runs` on `task` in one engine call per iteration on `backend`, held to the margin floor
     of `config` (an `exojax.config.Config`: its [control], gait period and [zn]); progress lines
     under `label`. Their outcomes in run order, or None where `stop_after` ended them."""
     report = progress.callback(label)
-    return batched.run(
+    return tuning_loop.run(
         [task],
         runs,
         checkpoints,
         backend,
         config.run.mjx_impl,
-        progress=lambda k, total, seconds: report(k, total, {}),
+        progress=lambda k, total, seconds, _bests: report(k, total, {}),
         stop_after=stop_after,
         floors=[margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)],
     )

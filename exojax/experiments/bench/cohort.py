@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from exojax import config as cfg
+from exojax.engines import choice as engine_choice
 from exojax.experiments.bench.measure import interleaved_medians, particle_gains
 from exojax.runs import lifecycle
 
@@ -151,9 +152,8 @@ def first_devices(count: int | None) -> list:
 def _engine_label(backend: str, devices=None) -> str:
     if backend == "mujoco":
         return f"cpu:{os.cpu_count()} threads"
-    from exojax.tuning import single as tuning  # noqa: PLC0415
 
-    name = tuning.device_name("mjx")
+    name = engine_choice.device_name("mjx")
     return name if not devices or len(devices) < 2 else f"{len(devices)} x {name}"
 
 

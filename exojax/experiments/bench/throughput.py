@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from exojax.engines import choice as engine_choice
 from exojax.engines.mujoco import native
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench.measure import (
@@ -29,11 +30,10 @@ def bench_mjx(
     import jax.numpy as jnp  # noqa: PLC0415
 
     from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
-    from exojax.tuning import single as tuning  # noqa: PLC0415
 
     device = rollout_mjx.put(task) if impl == "jax" else None
     evaluate = rollout_mjx.make_evaluate(task, unroll=unroll, precision=precision)
-    device_label = tuning.device_name("mjx")
+    device_label = engine_choice.device_name("mjx")
     rows = []
     for n in batches:
         if impl != "jax":  # buffers sized for the batch

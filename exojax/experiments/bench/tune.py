@@ -15,7 +15,7 @@ PAPER = pathlib.Path(__file__).resolve().parents[3] / "experiments" / "paper.tom
 
 def bench_tune(backends, out: pathlib.Path, config, save=lambda walls: None) -> dict:
     """Wall time of the paper-sized tune (Z-N + 150 iterations x 30 particles x 3 joints)."""
-    from exojax.tuning import single as tuning  # noqa: PLC0415
+    from exojax import tuning  # noqa: PLC0415
 
     walls = {}
     for backend in backends:

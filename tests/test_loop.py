@@ -1,4 +1,5 @@
-"""Runs iterated together equal the same runs tuned one by one, and resume where they stopped."""
+"""The tuning loop: runs iterated together equal the same runs tuned one by one (each a loop of
+one run), and resume where they stopped."""
 
 import dataclasses
 import json
@@ -7,10 +8,9 @@ import numpy as np
 import pytest
 
 from exojax import config as cfg
-from exojax import zn
+from exojax import tuning, zn
 from exojax.runs import checkpoint
-from exojax.tuning import batched as batched_runs
-from exojax.tuning import single as tuning
+from exojax.tuning import loop as tuning_loop
 
 STEPS, PARTICLES, ITERATIONS = 200, 4, 3
 
@@ -63,7 +63,7 @@ def _tuned_alone(configs, tmp_path_factory, zn_result, prefix: str) -> list[tupl
 def _runs(zn_result):
     centre = zn.zn_array(zn_result)
     return [
-        batched_runs.Run((i,), c.swarm, c.run.seed, centre, c.run.mode)
+        tuning_loop.Run((i,), c.swarm, c.run.seed, centre, c.run.mode)
         for i, c in enumerate(CONFIGS)
     ]
 
@@ -89,13 +89,13 @@ def _assert_equal(outcomes, alone):
 def test_batched_runs_equal_runs_alone(alone, zn_result):
     """On the C engine each run of a batch ends exactly where tuning.run ends it alone."""
     tasks = [cfg.build_task(c) for c in CONFIGS]
-    _assert_equal(batched_runs.run(tasks, _runs(zn_result)), alone)
+    _assert_equal(tuning_loop.run(tasks, _runs(zn_result)), alone)
 
 
 def test_a_run_does_not_depend_on_its_batch(alone, zn_result):
     """A run alone in a batch ends where it ends beside another run."""
     tasks = [cfg.build_task(c) for c in CONFIGS]
-    (outcome,) = batched_runs.run(tasks, _runs(zn_result)[1:])
+    (outcome,) = tuning_loop.run(tasks, _runs(zn_result)[1:])
     _assert_equal([outcome], alone[1:])
 
 
@@ -106,12 +106,12 @@ def test_resumed_batch_equals_uninterrupted(tmp_path, alone, zn_result):
     runs = _runs(zn_result)
     saved = checkpoint.Checkpoints(tmp_path / "checkpoints")
     try:
-        assert batched_runs.run(tasks, runs, saved, stop_after=1) is None
+        assert tuning_loop.run(tasks, runs, saved, stop_after=1) is None
     finally:
         saved.close()
     saved = checkpoint.Checkpoints(tmp_path / "checkpoints")
     try:
-        outcomes = batched_runs.run(tasks, runs, saved)
+        outcomes = tuning_loop.run(tasks, runs, saved)
     finally:
         saved.close()
     _assert_equal(outcomes, alone)
@@ -122,7 +122,7 @@ def test_runs_of_different_lengths_are_refused(zn_result):
     runs = _runs(zn_result)
     runs[1] = dataclasses.replace(runs[1], swarm=dataclasses.replace(runs[1].swarm, iterations=9))
     with pytest.raises(ValueError, match="iterations"):
-        batched_runs.check(runs, 2)
+        tuning_loop.check(runs, 2)
 
 
 @pytest.mark.parametrize("aggregate", ["mean", "max", "cvar"])
@@ -132,7 +132,7 @@ def test_a_run_over_copies_of_one_scenario_is_that_scenarios_run(alone, zn_resul
     (the robust set's) aggregates what the one-scenario path scores."""
     tasks = [cfg.build_task(c) for c in CONFIGS]
     run = dataclasses.replace(_runs(zn_result)[0], scenarios=(0, 0), aggregate=aggregate)
-    (outcome,) = batched_runs.run(tasks, [run])
+    (outcome,) = tuning_loop.run(tasks, [run])
     _assert_equal([outcome], alone[:1])
     assert outcome.per_scenario_itae.shape == (2, 3)
 
@@ -177,7 +177,7 @@ def noisy(request, tmp_path_factory, noisy_zn_result):
 def _noisy_runs(configs, zn_result):
     centre = zn.zn_array(zn_result)
     return [
-        batched_runs.Run((i,), c.swarm, c.run.seed, centre, c.run.mode)
+        tuning_loop.Run((i,), c.swarm, c.run.seed, centre, c.run.mode)
         for i, c in enumerate(configs)
     ]
 
@@ -202,7 +202,7 @@ def test_noisy_batch_equals_runs_alone(noisy, noisy_zn_result):
     tasks = [cfg.build_task(c) for c in configs]
     floors = _noisy_floors(configs, tasks)
     _assert_equal(
-        batched_runs.run(tasks, _noisy_runs(configs, noisy_zn_result), floors=floors), alone
+        tuning_loop.run(tasks, _noisy_runs(configs, noisy_zn_result), floors=floors), alone
     )
 
 
@@ -215,7 +215,7 @@ def test_noisy_batch_resumed_equals_runs_alone(tmp_path, noisy, noisy_zn_result)
     for stop_after in (1, None):
         saved = checkpoint.Checkpoints(tmp_path / "checkpoints")
         try:
-            outcomes = batched_runs.run(
+            outcomes = tuning_loop.run(
                 tasks, runs, saved, stop_after=stop_after, floors=_noisy_floors(configs, tasks)
             )
         finally:

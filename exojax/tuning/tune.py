@@ -1,0 +1,148 @@
+"""The tuning driver: Ziegler-Nichols, then K swarm iterations, checkpointed every iteration.
+
+A jitted iteration (evaluate every particle, then update the swarm) inside a plain Python loop
+that checkpoints, records history and reports progress between iterations. On `mjx` the rollout
+and the update are one jitted call; on `mujoco` the C engine scores the particles and the jitted
+update runs on the host. `auto` takes the engine `exojax.engines.choice.choose_backend`
+predicts to finish first; the run directory's files and refusals are `exojax.runs.run_dir`'s.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from collections.abc import Callable
+
+import jax
+
+from exojax import config as cfg
+from exojax import zn
+from exojax.body.task import Task
+from exojax.control import margin_floor
+from exojax.core import gainset
+from exojax.engines import choice as engine_choice
+from exojax.runs import run_dir
+from exojax.tuning import loop, zn_stage
+from exojax.tuning import result as result_json
+from exojax.tuning.state import Run, swarm_names
+
+
+def run(
+    config: cfg.Config,
+    out: pathlib.Path,
+    resume: bool = False,
+    force: bool = False,
+    progress: Callable[[int, int, dict, float], None] | None = None,
+    stop_after: int | None = None,
+    zn_result: dict | None = None,
+    zn_progress: Callable[[int, int, dict], None] | None = None,
+) -> dict:
+    """Tune, writing the run directory; returns result.json's content.
+
+    Stages: check (refusals, the task, the engine; nothing written), start (config.json,
+    run.json and Z-N up to zn.json; a user error there puts the directory back as it was, the run
+    `force` replaces included: `lifecycle.RunDir.starting`), seed (the swarms), iterate
+    (checkpointed every iteration) and finish (re-score the candidates, write the outputs).
+
+    Args:
+        stop_after: end (as if killed) after this many iterations of this invocation: for tests.
+        zn_result: a Z-N result to seed from (as `zn.run_zn` returns it), so that several runs
+            share one Z-N stage; None runs the stage (or reads the run's zn.json on resume).
+        progress: called after every iteration with (k, K, best ITAE per swarm, seconds).
+        zn_progress: called by the Z-N stage after each joint kind (see `zn.run_zn`).
+    """
+    out = pathlib.Path(out)
+    task, choice = _checked(config, out, resume, force)
+    # On the C engine the swarm's small updates run on the host's CPU even where JAX sees an
+    # accelerator: there each would be a kernel launch and a copy back, every iteration.
+    where = jax.devices("cpu")[0] if choice.backend == "mujoco" else None
+    with jax.default_device(where):
+        started = time.perf_counter()
+        # Z-N can still refuse the run once its record is written (no sustained oscillation):
+        # a run it replaces is put back then, and deleted only once zn.json is written.
+        with run_dir.directory(out).starting(resume):
+            if not resume:
+                run_dir.record(out, config, choice)
+            zn_result = _zn_stage(out, task, config, zn_result, zn_progress)
+        return _run(config, out, task, choice, zn_result, started, stop_after, progress)
+
+
+def _run(config, out, task, choice, zn_result, started, stop_after, progress) -> dict:
+    """`run` past its first stage: the one run of `exojax.tuning.loop` seeded from Z-N, then
+    its outputs."""
+    # Z-N is per joint kind: with the sides apart, its gains seed both sides.
+    zn_gains = gainset.GainSet(zn.zn_array(zn_result))
+    zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
+    floor = margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)
+    one = Run((0,), config.swarm, config.run.seed, zn_gains, config.run.mode)
+    names = swarm_names(config.run.mode, len(zn_gains))
+
+    def report(k, total, seconds, bests):
+        if progress is not None:  # (k, K, best per swarm, seconds this iteration)
+            progress(k, total, dict(zip(names, map(float, bests[0]), strict=True)), seconds)
+
+    with run_dir.directory(out).checkpoints() as checkpoints:
+        outcomes = loop.run(
+            [task],
+            [one],
+            checkpoints,
+            choice.backend,
+            config.run.mjx_impl,
+            report,
+            stop_after,
+            floors=[floor],
+            origin=started,
+        )
+    if outcomes is None:  # stop_after: end as if killed here
+        return {}
+    (outcome,) = outcomes
+    # Time spent by earlier invocations of a resumed run (the pause between is not counted).
+    first = outcome.first_iteration
+    earlier = outcome.history["elapsed_s"][first - 1] if first else 0.0
+    wall_s = time.perf_counter() - started + earlier
+    result = result_json.finished_result(
+        config,
+        task,
+        choice,
+        outcome.gains,
+        outcome.itae,
+        outcome.zn_itae,
+        zn_result,
+        wall_s,
+        outcome.final_set,
+    )
+    run_dir.write(out, result, outcome.history)
+    return result
+
+
+def prepare(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
+    """Refuse what cannot run before a file is written; the task, the engine (a Choice), and
+    the run directory (config.json and run.json written, or a resume's checked), as `run`
+    prepares it: for runs tuned elsewhere (`exojax.experiments.compare`)."""
+    task, choice = _checked(config, out, resume, force)
+    if not resume:
+        run_dir.directory(out).start(force)
+        run_dir.record(out, config, choice)
+    return task, choice
+
+
+def _checked(config: cfg.Config, out: pathlib.Path, resume: bool, force: bool):
+    """Refuse what cannot run, writing nothing; the task and the engine (a Choice)."""
+    run_dir.check(out, resume, force)
+    task = cfg.build_task(config)
+    zn.plans(task.mj_model, config.zn)  # Z-N's settings checked on the model before any write
+    started_on = run_dir.started_backend(out) if resume else None
+    choice = engine_choice.choose_backend(config, task.steps, started_on)
+    if choice.backend == "mjx":
+        cfg.require_mjx_impl(config.run.mjx_impl)
+    cfg.require_method(config.swarm.method)
+    if resume:
+        run_dir.check_resume(out, config, choice)
+    return task, choice
+
+
+def _zn_stage(out: pathlib.Path, task: Task, config: cfg.Config, zn_result, progress) -> dict:
+    """The run's Z-N result: its zn.json where it has one, else the one given, else computed."""
+    return zn_stage.cached(
+        out, lambda: zn_result or zn.run_zn(task.mj_model, config.zn, progress=progress)
+    )
