@@ -72,12 +72,14 @@ def test_article_follows_the_kind(tmp_path):
 
 
 def test_force_removes_the_runs_files_and_nothing_else(tmp_path):
-    """start(force=True) clears exactly the kind's files; a user's own file stays."""
+    """start(force=True) clears exactly the kind's files; a user's own file stays; the new run's
+    manifest is written."""
     run = _holding_a_run(tmp_path)
     (run.path / "result.json").write_text("{}")
     (run.path / "notes.txt").write_text("mine")
     run.start(force=True)
-    assert sorted(p.name for p in run.path.iterdir()) == ["config.json", "notes.txt"]
+    names = sorted(p.name for p in run.path.iterdir())
+    assert names == [lifecycle.MANIFEST, "config.json", "notes.txt"]
     fresh = _run(tmp_path / "new")
     fresh.start(force=False)
     assert fresh.path.is_dir() and not fresh.holds_run()

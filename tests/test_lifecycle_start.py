@@ -136,7 +136,8 @@ def test_a_start_past_its_first_stage_deletes_the_old_run(tmp_path):
     run = _holding_a_run(tmp_path)
     with run.starting(resume=False):
         _new_files(run)
-    assert sorted(p.name for p in run.path.iterdir()) == ["checkpoints", "config.json", "notes.txt"]
+    names = sorted(p.name for p in run.path.iterdir())
+    assert names == [lifecycle.MANIFEST, "checkpoints", "config.json", "notes.txt"]
     assert (run.path / "checkpoints" / "tmp").read_text() == "new state"
 
 

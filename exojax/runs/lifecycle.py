@@ -5,6 +5,19 @@ Every command that writes a run directory (`exojax tune`, `exojax cohort`,
 through `run_command`, so that bad input is one line on stderr and exit status 2, never a
 traceback, whatever module raised it.
 
+A run directory has one writer: `check` (and `start`, `starting`, for a command that skips
+`check`) takes an OS lock (`fcntl.flock` on DIR/.exojax-lock, which names the holder's pid, host,
+command and start time) before it refuses or removes anything, and the lock is held until the
+command ends (`run_command`; `ownership()` or `@owning` for a run started from Python). A second
+run into the directory meanwhile is refused in one line naming the holder, touching nothing. The
+kernel drops the lock of a process that dies: a lock file left by a dead run is taken over. A
+directory inside one this process holds (a comparison's runs/ and batch/) takes no lock of its
+own. Outside a command or an `ownership()` no lock is taken.
+
+Every run records its kind first, in DIR/.exojax-run.json (kind, the files it writes, exojax's
+version); `check` refuses a directory holding a run of another kind, told by that manifest or,
+for a run from before it, by its files (`kind_on_disk`).
+
 A new command, start to end::
 
     from exojax import lifecycle
@@ -43,10 +56,16 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import datetime
+import fcntl
+import functools
 import json
+import os
 import pathlib
 import shutil
+import socket
 import sys
+import time
 from collections.abc import Callable, Iterator, Sequence
 
 from exojax.runs import jsonio
@@ -74,6 +93,21 @@ USER_ERRORS = (
 # The hidden folder, inside a run directory, where a new run keeps the files of the run it
 # replaces until its first stage has succeeded (`RunDir.starting`).
 SET_ASIDE = ".replaced"
+# The lock file a running run holds (flock) and which names it; removed when the run ends.
+LOCK = ".exojax-lock"
+# The manifest every run writes first: its kind, its files and exojax's version.
+MANIFEST = ".exojax-run.json"
+
+# The kinds of run a directory holds (as a manifest records them): the command named in the
+# lock's holder, and the one that resumes such a run.
+COMMANDS = {
+    "tune": ("exojax tune", "exojax tune"),
+    "cohort": ("exojax cohort", "exojax cohort"),
+    "comparison": ("exojax compare", "python -m exojax.experiments.compare"),
+    "methods study": ("exojax methods", "python -m exojax.experiments.methods"),
+}
+# RunDir.kind in messages -> the kind a manifest records ("a run" is what a tune's messages say).
+_KIND_NAMES = {"run": "tune"}
 
 
 class RunError(ValueError):
@@ -87,9 +121,11 @@ class RunDir:
     Attributes:
         path: the directory (`--out`).
         files: the names (files or folders) a run of this kind writes: one of them present means
-            the directory holds a run, and `--force` removes exactly these, nothing else.
-            `SET_ASIDE` is added to them: a replaced run kept there is part of the run.
-        kind: the run's name in messages ("run", "comparison", ...).
+            the directory holds a run, and `--force` removes exactly these (with the run's
+            `MANIFEST` and the files it lists), nothing else. `SET_ASIDE` is added to them: a
+            replaced run kept there is part of the run.
+        kind: the run's name in messages ("run" for a tune, "cohort", "comparison", ...);
+            its manifest records it as `kind_name`.
         resume_from: the file a run has written once it can be resumed; `--resume` without it
             is refused. None: a resume of a directory with no run starts a fresh one.
     """
@@ -104,43 +140,176 @@ class RunDir:
         if SET_ASIDE not in self.files:
             object.__setattr__(self, "files", (*self.files, SET_ASIDE))
 
+    @property
+    def kind_name(self) -> str:
+        """The kind as a manifest records it and the kind refusals name it ("tune", "cohort")."""
+        return _KIND_NAMES.get(self.kind, self.kind)
+
     def holds_run(self) -> bool:
         """Whether the directory holds (part of) a run of this kind."""
         return self.path.is_dir() and any((self.path / f).exists() for f in self.files)
 
     def check(self, resume: bool, force: bool) -> None:
-        """Refuse to overwrite a run unless asked, or to resume what is not there. Writes nothing.
+        """Refuse to overwrite a run unless asked, to resume what is not there, to write into a
+        directory another run is writing, or to replace or resume a run of another kind.
+
+        Within a command (`run_command`, `ownership`) it first takes the directory's lock, held
+        until the command ends; it writes nothing else (a directory made for the lock is removed
+        again when the command ends, where nothing else was written there).
 
         Raises:
-            RunError: --resume with --force; a path that is a file; --resume with no run to
-                resume (where `resume_from` is set); a run present without --resume or --force.
+            RunError: --resume with --force; a path that is a file; the directory in use by
+                another process; a run of another kind there; --resume with no run to resume
+                (where `resume_from` is set); a run present without --resume or --force.
         """
-        out, article = self.path, "an" if self.kind[:1] in "aeiou" else "a"
+        out, article = self.path, _article(self.kind)
         if resume and force:
             raise RunError("--resume and --force contradict each other: choose one")
         if out.exists() and not out.is_dir():
             raise RunError(f"{out} exists and is not a directory")
+        nothing = f"nothing to resume in {out}: it holds no {self.kind}"
+        if resume and self.resume_from is not None and not out.exists():
+            raise RunError(nothing)
+        self._lock()
+        self._check_kind()
         if resume and self.resume_from is not None and not (out / self.resume_from).exists():
-            raise RunError(f"nothing to resume in {out}: it holds no {self.kind}")
+            raise RunError(nothing)
         if self.holds_run() and not (resume or force):
             raise RunError(
                 f"{out} already holds {article} {self.kind}: pass --resume to continue it or "
                 "--force to start over"
             )
 
+    def kind_on_disk(self) -> str | None:
+        """The kind of run the directory holds: its manifest's, else told by the files of a run
+        from before manifests (cohort.json, schedule.json or patients/: a cohort; methods.json: a
+        methods study; results.json and report.md, or runs/ or batch/: a comparison; result.json,
+        zn.json or history.json: a tune); None where neither tells."""
+        manifest = self._manifest()
+        if manifest is not None:
+            return manifest["kind"]
+        if not self.path.is_dir():
+            return None
+        names = {entry.name for entry in self.path.iterdir()}
+        if names & {"cohort.json", "schedule.json", "patients"}:
+            return "cohort"
+        if "methods.json" in names or any(
+            (self.path / problem / "settings.json").exists() for problem in ("paper", "hardware")
+        ):
+            return "methods study"
+        if {"results.json", "report.md"} <= names or names & {"zn_wall.json", "runs", "batch"}:
+            return "comparison"
+        if names & {"result.json", "zn.json", "history.json", "gains.yaml"}:
+            return "tune"
+        return None
+
+    def _check_kind(self) -> None:
+        theirs, ours = self.kind_on_disk(), self.kind_name
+        if theirs is None or theirs == ours:
+            return
+        how = (
+            f"use `{COMMANDS[theirs][1]} --resume`, or another --out"
+            if theirs in COMMANDS
+            else "choose another --out"
+        )
+        raise RunError(
+            f"{self.path} holds {_article(theirs)} {theirs}, not {_article(ours)} {ours}: {how}"
+        )
+
+    def _manifest(self) -> dict | None:
+        """The directory's manifest, where it has a readable one naming a kind."""
+        try:
+            manifest = json.loads((self.path / MANIFEST).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(manifest, dict) or not isinstance(manifest.get("kind"), str):
+            return None
+        return manifest
+
+    def _owned(self) -> list[str]:
+        """The names exojax wrote here: the kind's files and those the manifest of a run of
+        this kind lists (plain names only: a manifest cannot point outside the directory)."""
+        names = [*self.files, MANIFEST]
+        manifest = self._manifest()
+        if manifest is not None and manifest["kind"] == self.kind_name:
+            listed = manifest.get("files")
+            for name in listed if isinstance(listed, list) else ():
+                if _plain_name(name) and name not in names and name != LOCK:
+                    names.append(name)
+        return names
+
+    def _write_manifest(self) -> None:
+        """The run's manifest, the first file a run writes (none in a directory of a run this
+        process holds: that run's manifest covers it)."""
+        if _held_above(self.path):
+            return
+        files = [name for name in self.files if name != SET_ASIDE]
+        jsonio.write_json(
+            self.path / MANIFEST, {"kind": self.kind_name, "files": files, "exojax": _version()}
+        )
+
+    def _lock(self) -> None:
+        """Take the directory's lock for the rest of the command (`ownership`); nothing outside
+        one, nor where this process holds the directory or one above it.
+
+        Raises:
+            RunError: another process holds the directory (or one above it).
+            OSError: the directory cannot be made.
+        """
+        if not _SCOPES:
+            return
+        key = _key(self.path)
+        if key in _HELD or _held_above(self.path):
+            return
+        for above in key.parents:
+            _refuse_if_held_elsewhere(above, self.path)
+        created = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        for _ in range(20):
+            self.path.mkdir(parents=True, exist_ok=True)
+            try:
+                fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+            except FileNotFoundError:  # the directory removed meanwhile by a run that ended
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _holder(fd)
+                os.close(fd)
+                raise RunError(_in_use(self.path, holder)) from None
+            if not _is_at(fd, self.path / LOCK):  # unlinked by the run that just ended
+                os.close(fd)
+                continue
+            now = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+            info = {
+                "pid": os.getpid(),
+                "host": socket.gethostname(),
+                "command": COMMANDS.get(self.kind_name, (f"exojax {self.kind}",))[0],
+                "started": now,
+            }
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+            _HELD[key] = _Held(fd, self.path / LOCK, tuple(created))
+            _SCOPES[-1].append(key)
+            return
+        raise RunError(f"{self.path}: its lock could not be taken; try again")
+
     def clear(self) -> None:
-        """Remove the run's files (`files`) and only those: a user's own files stay."""
-        for name in self.files:
+        """Remove the run's files (`files`, and those its manifest lists) and only those: a
+        user's own files stay."""
+        for name in self._owned():
             _remove(self.path / name)
 
     def start(self, force: bool) -> None:
-        """Make the directory ready to write: cleared first with `force`, then created. Call it
-        after `check` and after every other input is checked, so bad input writes nothing. A
-        command whose first stage can still refuse the run once it has written starts with
-        `starting` instead."""
+        """Make the directory ready to write: cleared first with `force`, then created, its
+        manifest written. Call it after `check` and after every other input is checked, so bad
+        input writes nothing. A command whose first stage can still refuse the run once it has
+        written starts with `starting` instead."""
+        self._lock()
         if force:
             self.clear()
         self.path.mkdir(parents=True, exist_ok=True)
+        if force or not (self.path / MANIFEST).exists():
+            self._write_manifest()
 
     @contextlib.contextmanager
     def starting(self, resume: bool, errors: Sequence[type[Exception]] = ()) -> Iterator[None]:
@@ -149,9 +318,10 @@ class RunDir:
         Some bad input shows only once a run has begun writing (Z-N finds no sustained
         oscillation after config.json and run.json are written), too late for `check`. So a new
         run does not clear the run it replaces (`--force`): it moves that run's files into
-        `SET_ASIDE`. Where the block raises a user error (`user_errors(errors)`), the files it
-        wrote are removed and the old ones moved back: the directory is as it was, and a folder
-        this call created is removed again. Once the block ends, the old files are deleted.
+        `SET_ASIDE`, and writes its manifest. Where the block raises a user error
+        (`user_errors(errors)`), the files it wrote are removed and the old ones moved back: the
+        directory is as it was, and a folder this call created is removed again. Once the block
+        ends, the old files are deleted.
 
         Ctrl-C, a kill or a bug in the block leaves both: the new run resumes as any interrupted
         run does, and its old files stay in `SET_ASIDE` until the next start or resume gets past
@@ -167,21 +337,23 @@ class RunDir:
         Raises:
             OSError: the directory cannot be made, or the old files cannot be moved.
         """
+        created = [p for p in (self.path, *self.path.parents) if not p.exists()]
+        self._lock()
         if resume:
             yield
             self._drop_set_aside()
             return
-        created = [p for p in (self.path, *self.path.parents) if not p.exists()]
         self.path.mkdir(parents=True, exist_ok=True)
         # Files a start interrupted earlier set aside were replaced by the run present: it is
         # that run which the new one replaces, and which is put back if the new one is refused.
         self._drop_set_aside()
-        present = [name for name in self.files if (self.path / name).exists()]
+        present = [name for name in self._owned() if (self.path / name).exists()]
         if present:
             (self.path / SET_ASIDE).mkdir()
             for name in present:
                 (self.path / name).rename(self.path / SET_ASIDE / name)
         try:
+            self._write_manifest()
             yield
         except Exception as err:
             if isinstance(err, user_errors(errors)):
@@ -193,7 +365,7 @@ class RunDir:
         """Undo a refused start: the new run's files removed, the set-aside ones moved back, the
         folders the start made (`created`, innermost first) removed where they are empty."""
         aside = self.path / SET_ASIDE
-        for name in self.files:
+        for name in self._owned():
             if name != SET_ASIDE:
                 _remove(self.path / name)
         if aside.is_dir():
@@ -206,6 +378,18 @@ class RunDir:
 
     def _drop_set_aside(self) -> None:
         shutil.rmtree(self.path / SET_ASIDE, ignore_errors=True)
+
+    @contextlib.contextmanager
+    def owned(self) -> Iterator[RunDir]:
+        """The directory's lock held for the block (`ownership` with the lock taken first), for a
+        run started from Python rather than through a command.
+
+        Raises:
+            RunError: another process holds the directory.
+        """
+        with ownership():
+            self._lock()
+            yield self
 
     def read_json(self, name: str) -> dict:
         """A JSON object the run wrote earlier (to resume it).
@@ -236,6 +420,143 @@ class RunDir:
             yield store
         finally:
             store.close()
+
+
+# The locks this process holds, by directory (resolved), and the scopes that release them: a
+# lock is held until the innermost `ownership()` open when it was taken ends.
+@dataclasses.dataclass(frozen=True)
+class _Held:
+    fd: int
+    file: pathlib.Path
+    created: tuple[pathlib.Path, ...]  # the folders made for the lock, innermost first
+
+
+_HELD: dict[pathlib.Path, _Held] = {}
+_SCOPES: list[list[pathlib.Path]] = []
+
+
+@contextlib.contextmanager
+def ownership() -> Iterator[None]:
+    """A command's (or a Python caller's) hold on the run directories it writes: a lock a
+    `RunDir` takes within the block is released when the block ends, its lock file removed and
+    the folders made for it removed where they are still empty. `run_command` opens one around
+    every command."""
+    _SCOPES.append([])
+    try:
+        yield
+    finally:
+        for key in reversed(_SCOPES.pop()):
+            _release(key)
+
+
+def owning(function: Callable) -> Callable:
+    """`function` run within an `ownership()`: for an entry point called from Python (a tune
+    from a notebook) that should hold its run directory while it runs."""
+
+    @functools.wraps(function)
+    def owned(*args, **kwargs):
+        with ownership():
+            return function(*args, **kwargs)
+
+    return owned
+
+
+def _release(key: pathlib.Path) -> None:
+    held = _HELD.pop(key, None)
+    if held is None:
+        return
+    with contextlib.suppress(OSError):  # gone with its directory (a temporary one)
+        held.file.unlink()  # while still locked: a run waiting on it retries on the new file
+    os.close(held.fd)
+    for folder in held.created:
+        with contextlib.suppress(OSError):  # not empty: the run wrote there
+            folder.rmdir()
+
+
+def _key(path: pathlib.Path) -> pathlib.Path:
+    return pathlib.Path(os.path.abspath(path)).resolve()
+
+
+def _held_above(path: pathlib.Path) -> bool:
+    """Whether this process holds a directory above `path` (a comparison's, for its runs/)."""
+    return any(above in _HELD for above in _key(path).parents)
+
+
+def _refuse_if_held_elsewhere(above: pathlib.Path, path: pathlib.Path) -> None:
+    """Refuse `path` where another process holds the run directory `above` it."""
+    try:
+        fd = os.open(above / LOCK, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise RunError(_in_use(path, _holder(fd), inside=above)) from None
+    finally:
+        os.close(fd)
+
+
+def _is_at(fd: int, path: pathlib.Path) -> bool:
+    """Whether the open file `fd` is the one at `path` now."""
+    try:
+        there = os.stat(path)
+    except FileNotFoundError:
+        return False
+    mine = os.fstat(fd)
+    return (mine.st_dev, mine.st_ino) == (there.st_dev, there.st_ino)
+
+
+def _holder(fd: int) -> dict:
+    """What a lock file says of the run holding it ({} where it cannot tell): read a few times,
+    as a run that has just taken the lock writes it a moment later."""
+    for _ in range(10):
+        try:
+            holder = json.loads(os.pread(fd, 4096, 0).decode())
+        except (OSError, ValueError):
+            holder = None
+        if isinstance(holder, dict) and "pid" in holder:
+            return holder
+        time.sleep(0.05)
+    return {}
+
+
+def _in_use(path: pathlib.Path, holder: dict, inside: pathlib.Path | None = None) -> str:
+    """`DIR is in use by pid 1234 (exojax tune, started ...); wait for it or choose another
+    --out` (`DIR is inside RUN, in use by ...` where the holder holds RUN, a folder above)."""
+    wait = "wait for it or choose another --out"
+    subject = f"{path} is in use" if inside is None else f"{path} is inside {inside}, in use"
+    if not holder:
+        return f"{subject} by another process; {wait}"
+    host = holder.get("host")
+    where = "" if host in (None, socket.gethostname()) else f" on {host}"
+    started = holder.get("started")
+    parts = [str(holder["command"])] if holder.get("command") else []
+    parts += [f"started {started}"] if started else []
+    what = f" ({', '.join(parts)})" if parts else ""
+    return f"{subject} by pid {holder['pid']}{where}{what}; {wait}"
+
+
+def _article(noun: str) -> str:
+    return "an" if noun[:1] in "aeiou" else "a"
+
+
+def _plain_name(name) -> bool:
+    """A file's name in the directory itself (no folder, no parent)."""
+    return (
+        isinstance(name, str)
+        and name not in ("", ".", "..")
+        and "/" not in name
+        and "\\" not in name
+    )
+
+
+def _version() -> str:
+    try:
+        from importlib import metadata  # noqa: PLC0415
+
+        return metadata.version("exojax")
+    except Exception:  # noqa: BLE001  (not installed: the package's own)
+        return getattr(sys.modules.get("exojax"), "__version__", "unknown")
 
 
 def _remove(path: pathlib.Path) -> None:
@@ -289,7 +610,8 @@ def run_command(
         `main`'s status, 2 for bad input (and for an OSError), 130 when interrupted.
     """
     try:
-        return main(argv)
+        with ownership():  # the run directories the command locks, released as it ends
+            return main(argv)
     except Exception as err:
         if not isinstance(err, (*user_errors(errors), OSError)):
             raise

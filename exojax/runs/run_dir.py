@@ -32,6 +32,10 @@ RUN_FILES = (
 )
 
 
+# A tune's entry point called from Python holds its directory while it runs: `@owning`.
+owning = lifecycle.owning
+
+
 def directory(out: pathlib.Path) -> lifecycle.RunDir:
     """A tune's run directory: its files, resumable once it holds config.json."""
     return lifecycle.RunDir(out, RUN_FILES, kind="run", resume_from="config.json")
@@ -63,12 +67,42 @@ def matches(stored: dict, config: cfg.Config) -> bool:
     """Whether a run's stored config.json is `config`, the engine aside. The stored one is read
     through `config.from_dict` first, so a key added since it was written (`run.sides`) takes its
     default, as it did for that run."""
+    return difference(stored, config) is None
+
+
+def difference(stored: dict, config: cfg.Config) -> str | None:
+    """Where a run's stored config.json and `config` first differ, the engine aside, as
+    `swarm.particles: 30 in the run, 8 now`; None where they match (`matches`)."""
     try:
         stored = cfg.to_dict(cfg.from_dict(stored))
-    except (cfg.ConfigError, TypeError):
-        return False
-    current = json.loads(json.dumps(cfg.to_dict(config)))
-    return without_backend(json.loads(json.dumps(stored))) == without_backend(current)
+    except (cfg.ConfigError, TypeError) as err:
+        return f"its config.json does not read as a configuration ({err})"
+    current = without_backend(json.loads(json.dumps(cfg.to_dict(config))))
+    return _first_difference(without_backend(json.loads(json.dumps(stored))), current)
+
+
+_ABSENT = object()
+
+
+def _first_difference(then, now, key: str = "") -> str | None:
+    """The first dotted key (in the configuration's order) whose value differs, with both."""
+    if isinstance(then, dict) and isinstance(now, dict):
+        for name in [*now, *(k for k in then if k not in now)]:
+            found = _first_difference(
+                then.get(name, _ABSENT), now.get(name, _ABSENT), f"{key}.{name}" if key else name
+            )
+            if found is not None:
+                return found
+        return None
+    if then == now:
+        return None
+    return f"{key or 'the configuration'}: {_shown(then)} in the run, {_shown(now)} now"
+
+
+def _shown(value) -> str:
+    if value is _ABSENT:
+        return "absent"
+    return value if isinstance(value, str) else json.dumps(value)
 
 
 def check_resume(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
@@ -78,9 +112,10 @@ def check_resume(out: pathlib.Path, config: cfg.Config, choice: Choice) -> None:
         RunError: another configuration, the other engine, or an input file (the gait CSV, the
             MJCF, the cohort's patients) whose content changed since the run started.
     """
-    if not matches(_stored(out, "config.json"), config):
+    differs = difference(_stored(out, "config.json"), config)
+    if differs is not None:
         raise RunError(
-            f"{out} was started with another configuration; resume it with the "
+            f"{out} was started with another configuration ({differs}); resume it with the "
             "same config and options, or --force to start over"
         )
     # config.json names the input files by path only: their content must be the same too. A run
