@@ -17,7 +17,9 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "experiments" / "example_gait.csv"
 OWN_GAIT = ROOT / "experiments" / "own-gait.toml"
 HEADER = "phase,hip,knee,ankle"
-# A small valid cycle: eight rows, degrees well inside the model's ranges.
+# A small valid cycle: eight rows, degrees well inside the model's ranges. Its rows are 1/8 of
+# the cycle apart, more than `gait_file.MAX_GAP`: a config that plays it says so (NO_GAP_CHECK).
+NO_GAP_CHECK = "check_coverage = false\n"
 ROWS = [
     (0.000, 20.0, 5.0, 0.0),
     (0.125, 15.0, 15.0, -5.0),
@@ -264,7 +266,7 @@ def test_a_relative_gait_file_is_taken_from_the_config_folder(tmp_path, write):
     """`file = "gaits/mine.csv"` in runs/x.toml reads runs/gaits/mine.csv, made absolute."""
     (tmp_path / "gaits").mkdir()
     write(_csv(ROWS), "gaits/mine.csv")
-    (tmp_path / "x.toml").write_text('[gait]\nfile = "gaits/mine.csv"\n')
+    (tmp_path / "x.toml").write_text('[gait]\nfile = "gaits/mine.csv"\n' + NO_GAP_CHECK)
     loaded = config.load(tmp_path / "x.toml")
     assert loaded.gait.file == str((tmp_path / "gaits" / "mine.csv").resolve())
     # The resolved path reads again from anywhere (a run's config.json holds it).
@@ -274,7 +276,7 @@ def test_a_relative_gait_file_is_taken_from_the_config_folder(tmp_path, write):
 def test_an_absolute_gait_file_stays_as_it_is(tmp_path, write):
     path = write(_csv(ROWS))
     (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "x.toml").write_text(f'[gait]\nfile = "{path}"\n')
+    (tmp_path / "sub" / "x.toml").write_text(f'[gait]\nfile = "{path}"\n' + NO_GAP_CHECK)
     assert config.load(tmp_path / "sub" / "x.toml").gait.file == str(path)
 
 
@@ -332,7 +334,7 @@ def test_cli_refuses_a_gait_outside_the_joint_range_before_writing(tmp_path, cap
     rows = list(ROWS)
     rows[3] = (0.375, -5.0, 5.0, 35.0)
     (tmp_path / "far.csv").write_text(_csv(rows))
-    (tmp_path / "x.toml").write_text('[gait]\nfile = "far.csv"\n')
+    (tmp_path / "x.toml").write_text('[gait]\nfile = "far.csv"\n' + NO_GAP_CHECK)
     out = tmp_path / "run"
     assert cli.main(["tune", "--config", str(tmp_path / "x.toml"), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()

@@ -18,6 +18,24 @@ The format (the built-in `models/normative_gait.csv` uses it too):
 - At least `MIN_ROWS` rows in the cycle (the closing row not counted).
 
 Every failed check is a `GaitError` of one line naming the file and the line or column.
+
+Plausibility (`plausibility`, run wherever a `GaitConfig` comes with the file: a config's
+`[gait] file`, and every task built from one): a file can parse and still describe no walking.
+Each check below refuses in one line naming the check's `[gait]` key that turns it off (`check =
+false` turns all of them off):
+
+- `check_units`: every column swings less than `RADIAN_SPAN_DEG` over the cycle, while walking's
+  hip and knee swing tens of degrees (about 40 and 60, the normative cycle's): angles in
+  radians, read as degrees, would tune a standing reference.
+- `check_coverage`: two neighbouring rows (the last and the first across the cycle's end
+  included) further apart than `MAX_GAP` of the cycle: the spline would invent that part.
+- `check_walking`: an angle outside `WALKING_RANGE_DEG`. An assumption, stated: normal walking's
+  sagittal angles stay within about hip -20..+35, knee 0..+70, ankle -25..+15 deg (Winter,
+  "Biomechanics and Motor Control of Human Movement", 4th ed. 2009; Perry and Burnfield, "Gait
+  Analysis", 2nd ed. 2010); the bounds are those widened by 25-35 deg each way, so that only
+  another sign convention, another zero or a wrong unit goes past them.
+- `check_period`: a `time` column whose cycle is more than `MAX_PERIOD_MISMATCH` away from
+  `[gait] period`, which would stretch (or squeeze) the recorded pace without a word.
 """
 
 from __future__ import annotations
@@ -42,6 +60,11 @@ CLOCKS = ("phase", "time")
 # Where the interpolated cycle is checked against the joint ranges (a spline can overshoot
 # between rows).
 RANGE_SAMPLES = 2000
+# Plausibility (see the module docstring): below this swing in every column a file is in radians.
+RADIAN_SPAN_DEG = 5.0
+MAX_GAP = 0.1  # of the cycle, between neighbouring rows
+WALKING_RANGE_DEG = {"hip": (-45.0, 70.0), "knee": (-15.0, 100.0), "ankle": (-50.0, 40.0)}
+MAX_PERIOD_MISMATCH = 0.10  # a time column's cycle against [gait] period, relative
 
 
 class GaitError(ValueError):
@@ -152,13 +175,19 @@ def _check_closure(path, clock: str, names, angles: np.ndarray, line: int) -> No
         )
 
 
-def read_cycle(path: str | pathlib.Path, ranges: np.ndarray | None = None) -> trajectory.GaitCycle:
+def read_cycle(
+    path: str | pathlib.Path,
+    ranges: np.ndarray | None = None,
+    gait: trajectory.GaitConfig | None = None,
+) -> trajectory.GaitCycle:
     """Read and check a gait file.
 
     Args:
         path: the CSV file.
         ranges: (6, 2) rad, the model's joint ranges in `exojax.JOINT_NAMES` order (e.g.
             `mj_model.jnt_range[addresses.joint]`); None skips the range check.
+        gait: the `[gait]` section the file is played with: its period and its plausibility
+            keys (`plausibility`); None skips the plausibility checks.
 
     Returns:
         The cycle, angles in radians.
@@ -196,7 +225,10 @@ def read_cycle(path: str | pathlib.Path, ranges: np.ndarray | None = None) -> tr
         phase=phase,
         left=radians[:, :3],
         right=radians[:, 3:] if len(angle_names) == 6 else None,
+        recorded_period=float(x[-1] - x[0]) if clock == "time" else None,
     )
+    if gait is not None:
+        plausibility(cycle, gait, str(path), lines)
     if ranges is not None:
         check_ranges(cycle, ranges, str(path), lines)
     return cycle
@@ -252,6 +284,82 @@ def check_ranges(
         )
 
 
+def _override(key: str) -> str:
+    return f"or set [gait] {key} = false (check = false turns every plausibility check off)"
+
+
+def plausibility(
+    cycle: trajectory.GaitCycle,
+    gait: trajectory.GaitConfig,
+    source: str,
+    lines: list[int] | None = None,
+) -> None:
+    """Refuse a cycle that parses but describes no plausible walking (the module docstring's
+    checks), unless `gait.check` or the check's own key is off.
+
+    Args:
+        cycle: the cycle read.
+        gait: the `[gait]` section: its period and its check keys.
+        source: the file's name, for the message.
+        lines: the file's line number of each row (None: row indices).
+
+    Raises:
+        GaitError: one line naming the check, what it found and the key that turns it off.
+    """
+    if not gait.check:
+        return
+    names = LEFT + (RIGHT if cycle.right is not None else ())
+    degrees = np.degrees(
+        cycle.left if cycle.right is None else np.concatenate([cycle.left, cycle.right], axis=1)
+    )
+    if gait.check_units:
+        span = np.ptp(degrees, axis=0)
+        widest = int(np.argmax(span))
+        if span[widest] < RADIAN_SPAN_DEG:
+            raise GaitError(
+                f"{source}: the angles look like radians, not degrees: the widest swing is "
+                f"{span[widest]:.3g} deg (column {names[widest]}), and every column swings less "
+                f"than {RADIAN_SPAN_DEG:g} deg, while walking swings the hip and knee by tens of "
+                f"degrees; write degrees (radians x 57.3), {_override('check_units')}"
+            )
+    if gait.check_coverage:
+        phase = np.asarray(cycle.phase, dtype=float)
+        gaps = np.diff(np.append(phase, phase[0] + 1.0))
+        i = int(np.argmax(gaps))
+        if gaps[i] > MAX_GAP + 1e-9:
+            start, end = phase[i], (phase[0] + 1.0 if i == len(phase) - 1 else phase[i + 1])
+            raise GaitError(
+                f"{source}: no row between phases {start:.3g} and {end:.3g}, a gap of "
+                f"{gaps[i]:.3g} of the cycle (at most {MAX_GAP:g}): the spline would "
+                f"invent that part of the gait; give rows over the whole cycle, "
+                f"{_override('check_coverage')}"
+            )
+    if gait.check_walking:
+        kinds = [n.removesuffix("_r") for n in names]
+        limits = np.array([WALKING_RANGE_DEG[k] for k in kinds])
+        outside = (degrees < limits[:, 0]) | (degrees > limits[:, 1])
+        if outside.any():
+            i, j = np.argwhere(outside)[0]
+            row = f"line {lines[i]}" if lines is not None else f"row {i + 1}"
+            lo, hi = limits[j]
+            raise GaitError(
+                f"{source} {row}, column {names[j]}: {degrees[i, j]:g} deg is far outside "
+                f"walking's {kinds[j]} angles (assumed within [{lo:g}, {hi:g}] deg); check the "
+                f"units, the zero and the sign (flexion, dorsiflexion positive), "
+                f"{_override('check_walking')}"
+            )
+    recorded = cycle.recorded_period
+    if gait.check_period and recorded is not None:
+        mismatch = (recorded - gait.period) / gait.period
+        if abs(mismatch) > MAX_PERIOD_MISMATCH:
+            raise GaitError(
+                f"{source}: the time column records a cycle of {recorded:g} s, but [gait] period "
+                f"is {gait.period:g} s ({mismatch:+.0%}, at most {MAX_PERIOD_MISMATCH:.0%}), which "
+                f"would play the recording at another pace: set [gait] period = {recorded:g}, "
+                f"{_override('check_period')}"
+            )
+
+
 @functools.cache
 def _normative() -> trajectory.GaitCycle:
     return read_cycle(NORMATIVE_PATH)
@@ -266,10 +374,14 @@ def cycle_for(
         gait: the configuration; a relative `file` is taken from the working directory
             (`exojax.config.load` has already made it absolute for a config file's gait).
         ranges: (6, 2) rad, the model's joint ranges; None skips the range check.
+
+    Raises:
+        GaitError: the file cannot be read, is implausible (`plausibility`) or leaves `ranges`.
     """
     if not gait.file:
         cycle = _normative()
+        plausibility(cycle, gait, str(NORMATIVE_PATH))
         if ranges is not None:
             check_ranges(cycle, ranges, str(NORMATIVE_PATH))
         return cycle
-    return read_cycle(gait.file, ranges)
+    return read_cycle(gait.file, ranges, gait)

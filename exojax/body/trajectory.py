@@ -27,6 +27,15 @@ class GaitConfig:
     period: float = 2.0  # s per cycle: slow gait on parallel bars
     cycles: float = 4.0  # horizon = cycles * period
     file: str = ""  # a gait CSV (exojax.gait_file); "" = the built-in normative cycle
+    # Plausibility checks of the cycle (`exojax.body.gait_file.plausibility`), each refusing a
+    # parseable but implausible file in one line that names the key turning it off. `check =
+    # false` turns all four off; each narrower key one of them:
+    check: bool = True
+    check_units: bool = True  # angles that look like radians (every joint swings < 5 "deg")
+    check_coverage: bool = True  # a gap between rows of more than a tenth of the cycle
+    check_walking: bool = True  # an angle far outside normal walking's (WALKING_RANGE_DEG)
+    # a `time` column whose cycle differs from `period` by more than 10 %
+    check_period: bool = True
 
     @property
     def duration(self) -> float:
@@ -47,11 +56,14 @@ class GaitCycle:
             dorsiflexion positive).
         right: (N, 3) rad, the right leg at the same instants; None: the left leg's angles half
             a cycle later (a symmetric gait).
+        recorded_period: s, the cycle's length as a file's `time` column recorded it (the cycle
+            is still played at `GaitConfig.period`); None where the file gives phases.
     """
 
     phase: np.ndarray
     left: np.ndarray
     right: np.ndarray | None = None
+    recorded_period: float | None = None  # s: a `time` column's own cycle length; None by phase
 
     @property
     def symmetric(self) -> bool:

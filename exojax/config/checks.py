@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import math
+import typing
 
 from exojax.body import anthropometry, task
 from exojax.body.model import ExoFrame
@@ -17,9 +18,11 @@ from exojax.config.schema import (
     BACKENDS,
     BUILTIN_TIMESTEP,
     FEATURES,
+    MAX_COUNT,
     MAX_HORIZON_STEPS,
     MJX_IMPLS,
     MODES,
+    SEED_MAX,
     CohortConfig,
     Config,
     ConfigError,
@@ -82,6 +85,92 @@ def _model_checks(config: Config) -> list[tuple[bool, str]]:
             not own or subject_is_default(config),
             f"[subject] scales the built-in model, not model.file {config.model.file} (used as "
             "written): remove one of them",
+        ),
+    ]
+
+
+def _type_problem(where: str, value, kind) -> str | None:
+    """Why `value` is not of the annotation `kind` (int, float, str, bool, tuple[...]), or None.
+
+    An int is a float's value too (as TOML's `period = 2`); a bool is neither an int nor a float
+    (True would pass for particles = 1), nor a float an int (particles = 4.5)."""
+    if typing.get_origin(kind) is tuple:
+        if not isinstance(value, tuple):
+            return f"{where} must be a tuple, got {type(value).__name__} {value!r}"
+        items = typing.get_args(kind)
+        if Ellipsis in items:
+            kinds = [items[0]] * len(value)
+        elif len(value) != len(items):
+            return f"{where} must have {len(items)} values, got {len(value)}"
+        else:
+            kinds = list(items)
+        for i, (item, item_kind) in enumerate(zip(value, kinds, strict=True)):
+            if (problem := _type_problem(f"{where}[{i}]", item, item_kind)) is not None:
+                return problem
+        return None
+    if kind is float:
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+    elif kind is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, kind)
+    if ok:
+        return None
+    return f"{where} must be {kind.__name__}, got {type(value).__name__} {value!r}"
+
+
+def type_problem(config: Config) -> str | None:
+    """The first value of `config` whose type is not its dataclass field's annotation, as one
+    line naming the key; None where every one is. A Config built in Python (dataclasses.replace)
+    skips the TOML reader's checks; this is the same check, on the built object."""
+    if not isinstance(config, Config):
+        return f"config must be a Config, got {type(config).__name__}"
+    for section, cls in typing.get_type_hints(Config).items():
+        part = getattr(config, section)
+        if type(part) is not cls:
+            return f"[{section}] must be a {cls.__name__}, got {type(part).__name__} {part!r}"
+        for key, kind in typing.get_type_hints(cls).items():
+            problem = _type_problem(f"{section}.{key}", getattr(part, key), kind)
+            if problem is not None:
+                return problem
+    return None
+
+
+def _bound_checks(config: Config) -> list[tuple[bool, str]]:
+    """Counts and seeds within what the libraries take (`MAX_COUNT`, `SEED_MAX`)."""
+    counts = [
+        ("swarm.particles", config.swarm.particles),
+        ("swarm.iterations", config.swarm.iterations),
+        ("swarm.restarts", config.swarm.restarts),
+        ("zn.candidates", config.zn.candidates),
+        ("zn.max_rungs", config.zn.max_rungs),
+        ("cohort.n", config.cohort.n),
+    ]
+    seeds = [("run.seed", config.run.seed), ("cohort.seed", config.cohort.seed)]
+    return [
+        *(
+            (value <= MAX_COUNT, f"{key} must be at most {MAX_COUNT}, got {value}")
+            for key, value in counts
+        ),
+        *(
+            (
+                0 <= value <= SEED_MAX,
+                f"{key} must be within [0, {SEED_MAX}] (a uint32 seed), got {value}",
+            )
+            for key, value in seeds
+        ),
+        (
+            -1 <= config.loop.noise_seed <= SEED_MAX,
+            f"loop.noise_seed must be -1 (none) or within [0, {SEED_MAX}] (a uint32 seed), "
+            f"got {config.loop.noise_seed}",
+        ),
+        (
+            config.loop.control_every <= MAX_HORIZON_STEPS,
+            f"loop.control_every must be at most {MAX_HORIZON_STEPS} physics steps",
+        ),
+        (
+            config.loop.encoder_counts <= 2**31 - 1,
+            "loop.encoder_counts must be at most 2**31 - 1 (an int32)",
         ),
     ]
 
@@ -176,13 +265,23 @@ def cohort_checks(cohort: CohortConfig) -> list[tuple[bool, str]]:
 
 
 def validate(config: Config) -> Config:
-    """Reject values that would make the run meaningless; returns config unchanged."""
+    """Reject values that would make the run meaningless; returns config unchanged.
+
+    However the Config was built (read from TOML, or `dataclasses.replace` in Python), every
+    field's type is checked against its annotation first, then every value.
+
+    Raises:
+        ConfigError: one line naming the first key at fault.
+    """
+    if (problem := type_problem(config)) is not None:
+        raise ConfigError(problem)
     unsupported_subject = anthropometry.unsupported(config.subject)
     per_kind = {
         k: getattr(config.zn, k) for k in ("pose", "kp_start", "kp_step", "hold_kp", "hold_kd")
     }
     checks = [
         *_finite_checks(config),
+        *_bound_checks(config),
         (config.swarm.particles >= 1, "swarm.particles must be at least 1"),
         (config.swarm.iterations >= 1, "swarm.iterations must be at least 1"),
         (

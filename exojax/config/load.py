@@ -156,7 +156,8 @@ def resolve_gait_file(config: Config, folder: str | pathlib.Path) -> Config:
 
     Raises:
         ConfigError: the file does not exist.
-        gait_file.GaitError: its contents fail a check (joint ranges are checked with the model).
+        gait_file.GaitError: its contents fail a check, plausibility with `[gait]`'s period and
+            check keys included (joint ranges are checked with the model).
     """
     if not config.gait.file:
         return config
@@ -164,7 +165,7 @@ def resolve_gait_file(config: Config, folder: str | pathlib.Path) -> Config:
     path = (path if path.is_absolute() else pathlib.Path(folder) / path).resolve()
     if not path.is_file():
         raise ConfigError(f"gait.file not found: {path}")
-    gait_file.read_cycle(path)
+    gait_file.read_cycle(path, gait=config.gait)
     return dataclasses.replace(config, gait=dataclasses.replace(config.gait, file=str(path)))
 
 

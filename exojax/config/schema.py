@@ -26,6 +26,13 @@ MAX_HORIZON_STEPS = 1_000_000
 # The built-in model's physics step (`models/exo_human.xml`), which a horizon in seconds is
 # counted in before the model is built; a user's model.file is counted in its own (build_task).
 BUILTIN_TIMESTEP = 0.002
+# The most particles, iterations, restarts, Z-N candidates and rungs, and sampled patients a run
+# takes: far past any experiment's, and short of a typo (particles = 1e9) that would exhaust
+# memory before the first rollout.
+MAX_COUNT = 1_000_000
+# A seed is a uint32: `jax.random.key` takes an int64 (2**63 and more overflow) and numpy's
+# generators take no negative seed; 32 bits is the width both agree on.
+SEED_MAX = 2**32 - 1
 
 
 class ConfigError(ValueError):
