@@ -10,12 +10,15 @@ import pathlib
 
 import numpy as np
 
-from exojax.config import Config, build_task
+from exojax.config import Config, ConfigError, build_task
 from exojax.control import margins
 from exojax.core import gainset, metrics
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.runs import gains_files, jsonio
+
+# The engines one gain set is re-simulated on ("auto" chooses for a tune's many rollouts, not here).
+EVALUATION_BACKENDS = ("mujoco", "mjx")
 
 
 def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict]:
@@ -31,7 +34,14 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         "total", "diverged": true where the rollout diverged, the "subject" simulated or the
         user's "model_file", the stability "margins" per group and their "margin_flags", see
         `exojax.control.margins`) and the traces.
+
+    Raises:
+        ConfigError: a backend other than "mujoco" or "mjx" (before anything runs).
     """
+    if not isinstance(backend, str) or backend not in EVALUATION_BACKENDS:
+        raise ConfigError(
+            f"backend must be one of {', '.join(map(repr, EVALUATION_BACKENDS))}, got {backend!r}"
+        )
     gain_set = gains_files.coerce(gains)
     task = build_task(config)
     if backend == "mjx":

@@ -9,7 +9,8 @@ states fit ranges: about 1.60-1.90 m and up to 100 kg for one FDA-cleared exoske
 and 40-100 kg for another (table "Reported size and weight restrictions for users",
 https://orthexo.de/en/fda-approval, 2023). Gait periods are drawn uniformly: exoskeleton users
 walk far below healthy speeds (about 0.26 m/s on average, Louie et al. 2015, J. NeuroEng.
-Rehabil. 12:82), here 1.6-2.6 s a cycle around the paper's 2 s on parallel bars.
+Rehabil. 12:82), here 1.6-2.6 s a cycle around the paper's 2 s on parallel bars. A patient's
+period, read or drawn, is within `PERIOD_RANGE` (0.8-4.0 s; `exojax.config.schema` says why).
 """
 
 from __future__ import annotations
@@ -25,7 +26,12 @@ import numpy as np
 
 from exojax.body import anthropometry
 from exojax.config.checks import cohort_checks as checks  # noqa: F401  (re-exported)
-from exojax.config.schema import FEATURES, MODES, CohortConfig  # noqa: F401  (re-exported)
+from exojax.config.schema import (  # noqa: F401  (re-exported)
+    FEATURES,
+    MODES,
+    PERIOD_RANGE,
+    CohortConfig,
+)
 from exojax.core import gainset
 
 # The cohort's schema (`CohortConfig`, its `MODES` and `FEATURES`) and its checks are part of the
@@ -96,7 +102,8 @@ def read_csv(text: str, where: str = "patients") -> list[Patient]:
         CohortError: a missing, unknown or repeated column, a row with more values than the
             header, an id that cannot name a folder (`id_problem`), a duplicate id (letter case
             aside: a case-insensitive file system would give both one folder), a value that is
-            not a positive number, a subject outside the supported range, unknown sides, no rows.
+            not a positive number, a subject outside the supported range, a blank period in a
+            file with a period column, a period outside `PERIOD_RANGE`, unknown sides, no rows.
     """
     reader = csv.DictReader(io.StringIO(text))
     columns = [c.strip() for c in reader.fieldnames or []]
@@ -124,7 +131,12 @@ def read_csv(text: str, where: str = "patients") -> list[Patient]:
             taken = "duplicate" if key in seen else "reserved (the default subject's)"
             raise CohortError(f"{at}: {taken} id {row['id']!r}")
         seen.add(key)
-        period = row.get("period") or None
+        period = row.get("period")
+        if period == "":
+            raise CohortError(
+                f"{at}: period is blank: give this patient's gait period (s), or leave the "
+                "period column out to give every patient [gait] period"
+            )
         sides = row.get("sides") or None
         if sides is not None and sides not in gainset.SIDES:
             raise CohortError(f"{at}: sides must be one of {', '.join(gainset.SIDES)}")
@@ -135,6 +147,13 @@ def read_csv(text: str, where: str = "patients") -> list[Patient]:
             period=None if period is None else _number(f"{at}: period", period),
             sides=sides,
         )
+        if patient.period is not None and not (
+            PERIOD_RANGE[0] <= patient.period <= PERIOD_RANGE[1]
+        ):
+            raise CohortError(
+                f"{at}: patient {patient.id}: period {patient.period:g} s is outside the "
+                f"supported {PERIOD_RANGE[0]:g}-{PERIOD_RANGE[1]:g} s a gait cycle"
+            )
         why = anthropometry.unsupported(patient.subject())
         if why is not None:
             raise CohortError(f"{at}: patient {patient.id}: {why.removeprefix('subject ')}")

@@ -22,6 +22,7 @@ from exojax.config.schema import (
     MAX_HORIZON_STEPS,
     MJX_IMPLS,
     MODES,
+    PERIOD_RANGE,
     SEED_MAX,
     CohortConfig,
     Config,
@@ -238,6 +239,11 @@ def cohort_checks(cohort: CohortConfig) -> list[tuple[bool, str]]:
         (0 < h_lo <= h_hi, "cohort.height_range must be [low, high] with 0 < low <= high"),
         (0 < b_lo <= b_hi, "cohort.bmi_range must be [low, high] with 0 < low <= high"),
         (0 < p_lo <= p_hi, "cohort.period_range must be [low, high] with 0 < low <= high"),
+        (
+            PERIOD_RANGE[0] <= p_lo and p_hi <= PERIOD_RANGE[1],
+            f"cohort.period_range must be within the supported {PERIOD_RANGE[0]:g}-"
+            f"{PERIOD_RANGE[1]:g} s a gait cycle, got [{p_lo:g}, {p_hi:g}]",
+        ),
         (cohort.mass_max > 0, "cohort.mass_max must be positive"),
         (0 <= cohort.holdout < 1, "cohort.holdout must be within [0, 1)"),
         (bool(cohort.modes), "cohort.modes must name at least one of " + ", ".join(MODES)),

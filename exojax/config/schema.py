@@ -60,6 +60,13 @@ class RunConfig:
 # gain schedule's features.
 MODES = ("per_patient", "robust", "schedule")
 FEATURES = ("log_height", "log_mass", "log_period")
+# The gait periods (s per cycle) a patient may have, as a height and a mass are bounded
+# (`exojax.body.anthropometry`): healthy adults walk a cycle in about 1.0-1.2 s at their own pace
+# and 0.8 s fast (Winter, "Biomechanics and Motor Control of Human Movement", 2009; Hausdorff,
+# J. Appl. Physiol. 2001), and exoskeleton users far slower, about 0.26 m/s (Louie et al. 2015,
+# J. NeuroEng. Rehabil. 12:82), some 3 s a cycle. An assumption beyond that: 4 s is the slowest
+# cycle still tuned as walking; 0.4 s is a run (or a typo), 30 s standing.
+PERIOD_RANGE = (0.8, 4.0)
 
 
 @dataclasses.dataclass(frozen=True)

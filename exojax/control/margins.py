@@ -372,6 +372,23 @@ def worst(by_group: dict) -> tuple[float | None, float | None]:
     return min(gms, default=None), min(pms, default=None)
 
 
+def summary(by_group: dict) -> str:
+    """The margins in a few words for a run's summary line: `margins GM 9.1 dB PM 41 deg`, the
+    worst over the groups ("inf" where no crossing limits a margin); `margins: unstable (hip,
+    knee) ...` where a group's linearised closed loop is unstable, whose margins, measured on a
+    loop that is not stable, would read as numbers to trust (GM -157.9 dB PM inf deg)."""
+    unstable = [name for name, m in by_group.items() if not m["stable"]]
+    if unstable:
+        return (
+            f"margins: unstable ({', '.join(unstable)}: the linearised closed loop has a pole "
+            "outside the unit circle; lower the gains)"
+        )
+    gm, pm = worst(by_group)
+    gm_text = "inf" if gm is None else f"{gm:.1f}"
+    pm_text = "inf" if pm is None else f"{pm:.0f}"
+    return f"margins GM {gm_text} dB PM {pm_text} deg"
+
+
 def _finite_or_none(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 

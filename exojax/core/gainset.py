@@ -133,6 +133,19 @@ def _number(where: str, value) -> float:
     return float(value)
 
 
+def _gain(where: str, entry: dict, name: str, names: tuple[str, ...]) -> float:
+    """Gain `name` of a group's entry, checked; a missing key is named with the keys found (p, i,
+    d where kp, ki, kd are asked, say)."""
+    if name not in entry:
+        absent = [n for n in names if n not in entry]
+        found = ", ".join(map(str, entry)) or "none"
+        raise GainsError(
+            f"{where} must have the keys {', '.join(names)}: missing {', '.join(absent)}, found "
+            f"{found}"
+        )
+    return _number(f"{where}.{name}", entry[name])
+
+
 def from_table(table, names: tuple[str, ...] = GAIN_NAMES, where: str = "gains") -> GainSet:
     """A gain set from its table form, checked; extra keys in an entry (Z-N's ku, tu) are ignored.
 
@@ -143,7 +156,8 @@ def from_table(table, names: tuple[str, ...] = GAIN_NAMES, where: str = "gains")
         where: the prefix of the keys named in an error.
 
     Raises:
-        GainsError: a missing group or gain, or a value that is not a finite number >= 0.
+        GainsError: a missing group or gain (named with the keys found), or a value that is not
+            a finite number >= 0.
     """
     if not isinstance(table, dict):
         raise GainsError(f"{where} must be a table of joints")
@@ -154,7 +168,7 @@ def from_table(table, names: tuple[str, ...] = GAIN_NAMES, where: str = "gains")
         if not isinstance(entry, dict):
             side = "" if separate else "the "
             raise GainsError(f"gains file has no gains for {side}{group}")
-        rows.append([_number(f"{where}.{group}.{name}", entry.get(name)) for name in names])
+        rows.append([_gain(f"{where}.{group}", entry, name, names) for name in names])
     return GainSet(np.array(rows))
 
 
