@@ -26,6 +26,13 @@ MAX_HORIZON_STEPS = 1_000_000
 # The built-in model's physics step (`models/exo_human.xml`), which a horizon in seconds is
 # counted in before the model is built; a user's model.file is counted in its own (build_task).
 BUILTIN_TIMESTEP = 0.002
+# The most particles, iterations, restarts, Z-N candidates and rungs, and sampled patients a run
+# takes: far past any experiment's, and short of a typo (particles = 1e9) that would exhaust
+# memory before the first rollout.
+MAX_COUNT = 1_000_000
+# A seed is a uint32: `jax.random.key` takes an int64 (2**63 and more overflow) and numpy's
+# generators take no negative seed; 32 bits is the width both agree on.
+SEED_MAX = 2**32 - 1
 
 
 class ConfigError(ValueError):
@@ -53,6 +60,13 @@ class RunConfig:
 # gain schedule's features.
 MODES = ("per_patient", "robust", "schedule")
 FEATURES = ("log_height", "log_mass", "log_period")
+# The gait periods (s per cycle) a patient may have, as a height and a mass are bounded
+# (`exojax.body.anthropometry`): healthy adults walk a cycle in about 1.0-1.2 s at their own pace
+# and 0.8 s fast (Winter, "Biomechanics and Motor Control of Human Movement", 2009; Hausdorff,
+# J. Appl. Physiol. 2001), and exoskeleton users far slower, about 0.26 m/s (Louie et al. 2015,
+# J. NeuroEng. Rehabil. 12:82), some 3 s a cycle. An assumption beyond that: 4 s is the slowest
+# cycle still tuned as walking; 0.4 s is a run (or a typo), 30 s standing.
+PERIOD_RANGE = (0.8, 4.0)
 
 
 @dataclasses.dataclass(frozen=True)
