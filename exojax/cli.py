@@ -107,16 +107,11 @@ def _itae_with_total(itae: dict) -> str:
 
 
 def _margins_text(data: dict) -> str:
-    """`margins GM 9.1 dB PM 41 deg`: the worst over the groups ("inf" where no crossing limits
-    a margin); empty for a result without margins (one written before they were kept)."""
+    """`margins GM 9.1 dB PM 41 deg`, or `margins: unstable (...)` (`margins.summary`); empty
+    for a result without margins (one written before they were kept)."""
     from exojax.control import margins  # noqa: PLC0415
 
-    if "margins" not in data:
-        return ""
-    gm, pm = margins.worst(data["margins"])
-    gm_text = "inf" if gm is None else f"{gm:.1f}"
-    pm_text = "inf" if pm is None else f"{pm:.0f}"
-    return f"margins GM {gm_text} dB PM {pm_text} deg"
+    return margins.summary(data["margins"]) if "margins" in data else ""
 
 
 def _print_margin_flags(data: dict) -> None:

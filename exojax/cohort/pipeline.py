@@ -238,6 +238,7 @@ def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[tuning_loop.Run], dic
     return runs, which
 
 
+@lifecycle.owning
 def run(
     config: cfg.Config,
     out: pathlib.Path,

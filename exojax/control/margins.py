@@ -377,7 +377,7 @@ def summary(by_group: dict) -> str:
     worst over the groups ("inf" where no crossing limits a margin); `margins: unstable (hip,
     knee) ...` where a group's linearised closed loop is unstable, whose margins, measured on a
     loop that is not stable, would read as numbers to trust (GM -157.9 dB PM inf deg)."""
-    unstable = [name for name, m in by_group.items() if not m["stable"]]
+    unstable = [name for name, m in by_group.items() if not m.get("stable", True)]
     if unstable:
         return (
             f"margins: unstable ({', '.join(unstable)}: the linearised closed loop has a pole "

@@ -27,6 +27,7 @@ from exojax.tuning import result as result_json
 from exojax.tuning.state import Run, swarm_names
 
 
+@run_dir.owning
 def run(
     config: cfg.Config,
     out: pathlib.Path,
