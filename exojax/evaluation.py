@@ -1,7 +1,8 @@
 """Re-simulate one gain set and report its metrics and traces (`python -m exojax evaluate`).
 
 A shared gain set (3 joint kinds) is reported per kind, left and right pooled as the objective
-pools them; a separate one (6 joints) per joint. Gains are read and checked by `exojax.core.gainset`.
+pools them; a separate one (6 joints) per joint. Gains are read and checked by
+`exojax.runs.gains_files` and `exojax.core.gainset`.
 """
 
 from __future__ import annotations

@@ -411,8 +411,8 @@ class RunDir:
 
     @contextlib.contextmanager
     def checkpoints(self, name: str = "checkpoints") -> Iterator:
-        """The run's `exojax.runs.checkpoint.Checkpoints` in folder `name`, closed (its pending saves
-        finished) on the way out, also when the run stops with an error or Ctrl-C."""
+        """The run's `exojax.runs.checkpoint.Checkpoints` in folder `name`, closed (its pending
+        saves finished) on the way out, also when the run stops with an error or Ctrl-C."""
         from exojax.runs import checkpoint  # noqa: PLC0415  (orbax loads only where a run checkpoints)
 
         store = checkpoint.Checkpoints(self.path / name)
