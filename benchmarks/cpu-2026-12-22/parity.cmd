@@ -1,0 +1,1 @@
+python -m exojax.experiments.parity --steps 1000
