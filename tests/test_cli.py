@@ -398,9 +398,10 @@ def test_cohort_with_non_finite_or_huge_numbers_writes_nothing(tmp_path, capsys)
 
 
 def test_a_cohort_horizon_past_the_limit_names_its_cause(tmp_path, capsys):
-    """A cohort's horizon from its longest gait period (a period_range of 1e9 s) is refused in
+    """A cohort's horizon from its longest gait period (1 000 cycles of up to 4 s) is refused in
     the cohort's words, not as one patient's run.steps."""
-    path = _write(tmp_path / "c.toml", "[cohort]\nn = 3\nperiod_range = [1.6, 1e9]\n")
+    text = "[gait]\ncycles = 1000\n[cohort]\nn = 3\nperiod_range = [1.6, 4.0]\n"
+    path = _write(tmp_path / "c.toml", text)
     line = _one_line_exit_2(capsys, ["cohort", "--config", str(path), "--out", str(tmp_path / "r")])
     assert "gait.cycles x the longest period makes a horizon" in line, line
     assert not (tmp_path / "r").exists()

@@ -98,7 +98,9 @@ def test_a_gait_outside_the_joint_ranges_leaves_a_forced_cohort_untouched(first,
         "phase,hip,knee,ankle\n0,10,5,0\n0.25,0,150,5\n0.5,-10,5,0\n0.75,0,20,-5\n"
     )
     path = _experiment(tmp_path)
-    path.write_text(path.read_text() + "[gait]\nfile = 'gait.csv'\n")
+    # Only the model's joint range is meant to refuse it: the gait checks are off.
+    checks_off = "check_coverage = false\ncheck_walking = false\n"
+    path.write_text(path.read_text() + "[gait]\nfile = 'gait.csv'\n" + checks_off)
     assert cli.main(["cohort", "--config", str(path), "--out", str(out), "--force"]) == 2
     assert _files(out) == before
     err = capsys.readouterr().err.strip()

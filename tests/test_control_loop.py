@@ -6,6 +6,8 @@ loop (everything off) giving today's numbers bit for bit."""
 import dataclasses
 
 import jax.numpy as jnp
+import pathlib
+
 import numpy as np
 import pytest
 from mujoco import batch
@@ -129,7 +131,7 @@ def _todays_loop(the_task, gains):
 def test_everything_off_is_todays_loop_bit_for_bit(mj_model, native_loop):
     """With the loop's defaults (the paper's config sets none), ITAE and every command equal
     those of the loop before `[loop]` existed, bit for bit; and ITAE the figures recorded then."""
-    paper = config.load(config.pathlib.Path(__file__).parents[1] / "experiments/paper.toml")
+    paper = config.load(pathlib.Path(__file__).parents[1] / "experiments/paper.toml")
     assert paper.loop == control_loop.LoopConfig() and paper.control.objective == "itae"
     ideal = _task(mj_model, steps=300)
     gains = np.stack([0.7 * BASE, BASE, 2.0 * BASE])

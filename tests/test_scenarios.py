@@ -300,11 +300,11 @@ def test_a_cohort_on_four_devices_ends_as_on_one(tmp_path):
     (tmp_path / "cohort.toml").write_text(COHORT_TOML)
     one, one_meshes, _ = _cohort_on(1, tmp_path)
     four, four_meshes, four_collectives = _cohort_on(4, tmp_path)
-    # Both evaluators of the batch (the iterations' and the final sets') split over all four,
-    # and each device rolls its share out alone: no cross-device operation in either call
+    # The batch's one evaluator (the iterations' and the final sets') splits over all four,
+    # and each device rolls its share out alone: no cross-device operation in its call
     # (jit's own partitioning of the same program holds an all-reduce in the solver's loop).
-    assert one_meshes == [1, 1] and four_meshes == [4, 4]
-    assert len(four_collectives) == 2
+    assert one_meshes == [1] and four_meshes == [4]
+    assert len(four_collectives) == 1
     assert all(count == 0 for ops in four_collectives for count in ops.values()), four_collectives
     assert sorted(one["per_patient"]) == ["a", "b", "c", "d", "default", "e"]
     for key in ("per_patient", "robust", "held_out"):
