@@ -4,10 +4,9 @@ limit and the effort objective, on the native and NumPy C-engine loops and on MJ
 loop (everything off) giving today's numbers bit for bit."""
 
 import dataclasses
-
-import jax.numpy as jnp
 import pathlib
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from mujoco import batch

@@ -14,12 +14,11 @@ import time
 
 import pytest
 
-from exojax import cli
+from exojax import cli, tuning
 from exojax import config as cfg
 from exojax.cohort import pipeline as cohort
 from exojax.experiments import compare, methods
 from exojax.runs import lifecycle, run_dir
-from exojax import tuning
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = "[run]\nsteps = 100\nbackend = 'mujoco'\n[swarm]\nparticles = 3\niterations = 1\n"
