@@ -101,10 +101,7 @@ def _probe_loops(dt: float):
 
 def _reference_step(loop: Loop, k: int, q, gains, memory: dict):
     """Step k of `loop` by exojax.pid, the law's NumPy statement: the command at the motor."""
-    from exojax.core import (
-        metrics,  # noqa: PLC0415
-        pid,  # noqa: PLC0415
-    )
+    from exojax.core import metrics, pid  # noqa: PLC0415
 
     error = loop.qref[0] - q
     if k == 0:
