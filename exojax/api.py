@@ -129,8 +129,22 @@ def tune(
     return Result(tuning.run(config, out, resume=resume, force=force, **report), out)
 
 
-def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "mujoco") -> Metrics:
+def evaluate(
+    gains,
+    config: cfg.Config | str | pathlib.Path,
+    backend: str = "mujoco",
+    *,
+    subject_from: str | None = None,
+    height: float | None = None,
+    mass: float | None = None,
+    period: float | None = None,
+) -> Metrics:
     """Re-simulate one gain set over the configuration's horizon (the C engine by default).
+
+    Gains that record the subject they were tuned for (a result.json, gains.yaml or Result of
+    this version, a cohort patient's) are simulated for it, whatever the config's subject; a
+    config, height, mass or period that contradicts it is refused, unless `subject_from` is
+    "config" (`exojax.runs.gains_files.subject_for`, as `exojax evaluate` decides).
 
     Args:
         gains: a GainSet, a Result, the path of a gains file (result.json, `{"gains": ...}`,
@@ -138,12 +152,39 @@ def evaluate(gains, config: cfg.Config | str | pathlib.Path, backend: str = "muj
             (3, 3) or (6, 3).
         config: a Config, or the path of an experiment TOML or a run's config.json.
         backend: "mujoco" or "mjx".
+        subject_from: "gains" (the default where the gains record a subject) or "config".
+        height, mass, period: the config's subject and gait period, replaced (m, kg, s).
 
     Returns:
-        The Metrics (metrics.json's content, the gain set and the traces).
+        The Metrics (metrics.json's content, the gain set and the traces); metrics.json names
+        what the gains record ("gains_subject") and whose subject was simulated
+        ("subject_from").
+
+    Raises:
+        GainsError: a subject that contradicts the gains' (one line, naming both).
     """
     from exojax import evaluation  # noqa: PLC0415
 
     gain_set = gains_files.coerce(gains)
-    report, traces = evaluation.simulate(load_config(config), gain_set, backend)
+    chosen = subject_of(
+        gains,
+        load_config(config),
+        subject_from=subject_from,
+        height=height,
+        mass=mass,
+        period=period,
+    )
+    report, traces = evaluation.simulate(chosen.config, gain_set, backend)
+    report.update(chosen.record())
     return Metrics(report, gain_set, traces)
+
+
+def subject_of(gains, config: cfg.Config, **choice) -> gains_files.Subjected:
+    """`gains_files.subject_for` of gains as `evaluate` takes them (a path, a Result, file
+    content as a dict; a GainSet or an array records no subject)."""
+    if isinstance(gains, str | pathlib.Path):
+        recorded, name = gains_files.load_made_for(gains), str(gains)
+    else:
+        raw = gains.data if isinstance(gains, Result) else gains
+        recorded, name = gains_files.made_for(raw), "the gains"
+    return gains_files.subject_for(config, recorded, gains_name=name, **choice)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
 
 from exojax import config as cfg
 from exojax.cohort import cli as cohort_cli
@@ -66,11 +67,24 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--period",
         type=positive_float("--period"),
-        help="gait period, s; default: the one a gains file of `cohort predict` names, else the "
+        help="gait period, s; default: the one the gains file names (its subject's), else the "
         "config's",
+    )
+    e.add_argument(
+        "--subject-from",
+        choices=_subject_sources(),
+        help="whose subject and period to simulate: 'gains' (the default where the gains file "
+        "records whom it was tuned for; a --config, --height, --mass or --period that "
+        "contradicts it is refused) or 'config' (the config's and the flags', deliberately)",
     )
     cohort_cli.add_parser(sub)
     return p
+
+
+def _subject_sources() -> tuple[str, ...]:
+    from exojax.runs import gains_files  # noqa: PLC0415
+
+    return gains_files.SUBJECT_FROM
 
 
 def _subject_arguments(p: argparse.ArgumentParser) -> None:
@@ -167,16 +181,17 @@ def _flags_text(data: dict) -> str:
     return "; ".join(f"warning: {p}" for p in parts)
 
 
-def _evaluate_config(args, made_for: dict) -> tuple[cfg.Config, dict]:
+def _evaluate_config(args):
     """--config, else the config.json beside the gains file (a run's own model and horizon);
-    its subject and period replaced by the flags', else by those the gains were predicted for.
-
-    Args:
-        made_for: `gains_files.made_for` of the gains file.
+    its subject and period replaced by the flags' and by those the gains were made for, as
+    `gains_files.subject_for` decides (`exojax.api.evaluate` decides the same way).
 
     Returns:
-        The config, and what of `made_for` it took (no flag gave it).
+        The config as read, and `gains_files.Subjected`: the config to simulate, what of the
+        gains' subject it took, the notice.
     """
+    from exojax import api  # noqa: PLC0415
+
     path = args.config if args.config is not None else args.gains.parent / "config.json"
     if args.config is None and not path.exists():
         raise UsageError(
@@ -184,12 +199,16 @@ def _evaluate_config(args, made_for: dict) -> tuple[cfg.Config, dict]:
             "experiment the gains were tuned for"
         )
     config = cfg.load(path)
-    flags = {"height": args.height, "mass": args.mass, "period": args.period}
-    # A model.file is used as written, so a predicted subject does not apply to it (a flag that
-    # sets one is refused with the rest of the config).
-    applies = ("period",) if config.model.file else tuple(flags)
-    taken = {k: v for k, v in made_for.items() if k in applies and flags[k] is None}
-    return cfg.override(config, **{**flags, **taken}), taken
+    return config, api.subject_of(args.gains, config, **_subject_choice(args))
+
+
+def _subject_choice(args) -> dict:
+    return {
+        "subject_from": args.subject_from,
+        "height": args.height,
+        "mass": args.mass,
+        "period": args.period,
+    }
 
 
 def _taken_text(taken: dict, gains: pathlib.Path) -> str:
@@ -206,11 +225,14 @@ def evaluate(args) -> int:
     from exojax.runs import gains_files  # noqa: PLC0415
 
     gain_set = gains_files.load(args.gains)
-    config, taken = _evaluate_config(args, gains_files.load_made_for(args.gains))
+    config, chosen = _evaluate_config(args)
     make_output_folder(args.out)
-    if taken:
-        print(_taken_text(taken, args.gains))
-    metrics = api.evaluate(gain_set, config, args.backend)
+    if chosen.taken:
+        print(_taken_text(chosen.taken, args.gains))
+    if chosen.notice:
+        print(f"exojax evaluate: {chosen.notice}", file=sys.stderr)
+    # The same decision again, where the Python API takes it: one place decides.
+    metrics = api.evaluate(args.gains, config, args.backend, **_subject_choice(args))
     evaluation.write(args.out, metrics.data, metrics.traces, gain_set)
     itae = metrics.itae
     if metrics.diverged:

@@ -32,9 +32,10 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
 
     Returns:
         metrics.json's content (per joint kind, or per joint for a separate set, ITAE with its
-        "total", "diverged": true where the rollout diverged, the "subject" simulated or the
-        user's "model_file", the stability "margins" per group and their "margin_flags", see
-        `exojax.control.margins`) and the traces.
+        "total", "diverged": true where the rollout diverged, the "subject" simulated
+        (`gains_files.subject_block`) and the user's "model_file" where one, the stability
+        "margins" per group and their "margin_flags", see `exojax.control.margins`) and the
+        traces.
 
     Raises:
         ConfigError: a backend other than "mujoco" or "mjx" (before anything runs).
@@ -62,11 +63,11 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         report["diverged"] = True
     if separate:
         report["sides"] = "separate"
-    # Which model was simulated: --height and --mass may replace the run's own subject.
+    # Which model was simulated: --height and --mass may replace the run's own subject. The
+    # "subject" block (`gains_files.subject_block`) names it for the user's model file too.
     if config.model.file:
         report["model_file"] = config.model.file
-    else:
-        report["subject"] = {"height": config.subject.height, "mass": config.subject.mass}
+    report["subject"] = gains_files.subject_block(config, gain_set.sides)
     # The set's stability margins: each joint's loop linearised at poses of the gait.
     report["margins"] = margins.of_task(task, gain_set, config.gait.period, config.zn)
     report["margin_flags"] = margins.flags(report["margins"])

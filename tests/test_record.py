@@ -1,5 +1,9 @@
 """Results recorded before the house was rearranged, held to the bit: each case's outputs (less
-wall times and the run's own paths) equal `tests/record/<case>.json`.
+wall times and the run's own paths) hold `tests/record/<case>.json`.
+
+Outputs grow by adding keys, never by renaming or changing one: every key a recorded dict holds
+must be present and equal to the bit (at any depth, lists element by element, of equal length),
+while keys the record does not hold (added since it was written) are allowed.
 
 Regenerate only when a change is meant to alter results, and say so in its commit:
 `python tests/test_record.py --write`.
@@ -77,11 +81,52 @@ def produce(case: str, out: pathlib.Path) -> dict:
     return {name: _strip(json.loads((out / name).read_text()), str(out)) for name in files}
 
 
+def differences(record, produced, where: str = "") -> list[str]:
+    """Where `produced` fails to hold `record`: a recorded key absent or a value not equal (a
+    dict may hold keys the record does not); [] where it holds it."""
+    if isinstance(record, dict):
+        if not isinstance(produced, dict):
+            return [f"{where or 'the output'}: {produced!r}, recorded a dict"]
+        found = []
+        for key, value in record.items():
+            at = f"{where}.{key}" if where else key
+            if key not in produced:
+                found.append(f"{at}: absent")
+            else:
+                found += differences(value, produced[key], at)
+        return found
+    if isinstance(record, list):
+        if not isinstance(produced, list) or len(produced) != len(record):
+            return [f"{where}: {produced!r}, recorded {record!r}"]
+        return [
+            d
+            for i, (r, p) in enumerate(zip(record, produced, strict=True))
+            for d in differences(r, p, f"{where}[{i}]")
+        ]
+    if record != produced:
+        return [f"{where}: {produced!r}, recorded {record!r}"]
+    return []
+
+
+def test_differences_allow_added_keys_only():
+    """An added key is allowed at any depth; a missing or changed one is not."""
+    record = {"a": 1, "b": {"c": [1.5, {"d": "x"}]}}
+    assert (
+        differences(record, {"a": 1, "b": {"c": [1.5, {"d": "x", "new": 2}], "e": 0}, "f": 3}) == []
+    )
+    assert differences(record, {"b": {"c": [1.5, {"d": "x"}]}}) == ["a: absent"]
+    assert differences(record, {"a": 2, "b": {"c": [1.5, {"d": "x"}]}}) == ["a: 2, recorded 1"]
+    assert differences(record, {"a": 1, "b": {"c": [1.5]}}) != []
+    assert differences(record, {"a": 1, "b": {"c": [1.5, {"d": "y"}]}}) == [
+        "b.c[1].d: 'y', recorded 'x'"
+    ]
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_results_equal_the_record(case, tmp_path):
-    """Every recorded case reproduces its outputs to the bit."""
+    """Every recorded case reproduces its recorded outputs to the bit (added keys allowed)."""
     record = json.loads((RECORD / f"{case}.json").read_text())
-    assert produce(case, tmp_path / "run") == record
+    assert differences(record, produce(case, tmp_path / "run")) == []
 
 
 if __name__ == "__main__":

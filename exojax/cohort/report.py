@@ -15,7 +15,7 @@ from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
-from exojax.runs import export, jsonio, markdown
+from exojax.runs import export, gains_files, jsonio, markdown
 from exojax.tuning import result as tuning_result
 
 
@@ -85,6 +85,7 @@ def result(plan_, choice, zn_results, outcomes, which, answers) -> dict:
     if "robust" in which:
         robust = outcomes[which["robust"]]
         train_ids = [p.id for p in plan_.train]
+        robust_sides = gainset.from_array(robust.gains).sides
         out["robust"] = {
             "gains": gainset.from_array(robust.gains).to_dict(),
             "aggregate": cohort.robust,
@@ -95,6 +96,15 @@ def result(plan_, choice, zn_results, outcomes, which, answers) -> dict:
                 for pid, row in zip(train_ids, robust.per_scenario_itae, strict=True)
             },
             "final_set": robust.final_set,
+            # One set for the training patients (each one's subject is in "patients"): no one
+            # subject's height, mass or period, so an evaluation takes the config's.
+            "subject": {
+                **gains_files.subject_block(plan_.configs[DEFAULT_ID], robust_sides),
+                "height": None,
+                "mass": None,
+                "period": None,
+                "patients": train_ids,
+            },
         }
     if answers["schedule"] is not None:
         out["schedule"] = "schedule.json"

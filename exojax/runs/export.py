@@ -4,8 +4,8 @@ tune's result and read back into a gain set.
 gains.yaml holds the gains in pid_controller's names (`{p, i, d}` per joint, keyed by the robot's
 joint names), the controller manager's rate, the same gains in the `joint_trajectory_controller`
 block earlier exojax versions wrote (still read), and exojax's own keys (`exojax.sides`,
-`exojax.joint_names`, the loop it was tuned in). Everything here is pure: writing a file is
-`exojax.runs.run_dir`'s, reading one `exojax.runs.gains_files`'.
+`exojax.joint_names`, `exojax.subject`, the loop it was tuned in). Everything here is pure:
+writing a file is `exojax.runs.run_dir`'s, reading one `exojax.runs.gains_files`'.
 """
 
 from __future__ import annotations
@@ -54,7 +54,10 @@ GAINS_YAML_HEADER = """\
 #     the error drives it further into saturation;
 #   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m;
 #   joint_names: exojax's role (hip_l ... ankle_r) -> the robot's joint, as pid_controller names
-#     it in dof_names and gains (the joint_trajectory_controller block keeps the roles).
+#     it in dof_names and gains (the joint_trajectory_controller block keeps the roles);
+#   subject: whom the gains were tuned for: height (m) and mass (kg) (null for a model file,
+#     used as written), gait period (s), sides, model ("built-in", or the MJCF's path and its
+#     model_sha256); `exojax evaluate` simulates this subject.
 """
 
 
@@ -97,6 +100,8 @@ def ros2_parameters(result: dict) -> dict:
             "antiwindup": control["antiwindup"],
             "torque_limit_nm": dict(limits),
             "joint_names": dict(names),
+            # Whom the gains were tuned for (result.json's block); absent in an older result.
+            **({"subject": dict(result["subject"])} if "subject" in result else {}),
         },
     }
 

@@ -1,6 +1,7 @@
 """A finished tune's result.json: the chosen set's gains and ITAE beside Z-N's, which candidate
-it was, the engine and why, the controller it was tuned in, its stability margins and the margin
-floor it was held to, the search box and the gains at its bounds."""
+it was, the engine and why, the subject it was tuned for, the controller it was tuned in, its
+stability margins and the margin floor it was held to, the search box and the gains at its
+bounds."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from exojax.core import gainset, metrics
 from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
 from exojax.engines.choice import device_name
 from exojax.optim import search_space
+from exojax.runs import gains_files
 
 
 def controller(task: Task) -> dict:
@@ -76,7 +78,8 @@ def stability_margins(task: Task, config: cfg.Config, gains) -> dict:
 def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dict:
     """result.json's content. Shared sides: gains and ITAE by joint kind (the contract's keys);
     separate sides: by joint, with `"sides": "separate"`. Z-N is by kind either way, its ITAE
-    there summed over the legs."""
+    there summed over the legs. "subject": whom the gains were tuned for
+    (`gains_files.subject_block`)."""
     zn_itae = np.asarray(zn_itae, float)
     zn_by_kind = metrics.per_kind(zn_itae) if len(zn_itae) == 6 else zn_itae
     result = {
@@ -102,6 +105,8 @@ def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dic
     }
     if config.run.sides == "separate":
         result["sides"] = "separate"
+    # Whom the gains were tuned for: `exojax evaluate` simulates them for this subject.
+    result["subject"] = gains_files.subject_block(config, config.run.sides)
     return result
 
 
