@@ -372,7 +372,8 @@ def test_height_and_mass_set_the_subject_of_tune_and_evaluate(tmp_path, capsys):
         argv = ["evaluate", "--gains", str(gains), "--config", str(short), "--out", str(out)]
         assert cli.main([*argv, *extra]) == 0
         report = json.loads((out / "metrics.json").read_text())
-        assert report["subject"] == simulated
+        # The "subject" block grows by keys (period, sides, model): height and mass as before.
+        assert {k: report["subject"][k] for k in simulated} == simulated
         totals.append(report["itae"]["total"])
     assert totals[0] != totals[1]
 
@@ -453,7 +454,7 @@ def test_evaluate_takes_the_period_and_subject_of_a_predicted_gains_file(tmp_pat
     out = capsys.readouterr().out
     assert out.splitlines()[0] == f"height 1.68 m, mass 61 kg, period 2.2 s from {pred}", out
     report = json.loads((tmp_path / "a" / "metrics.json").read_text())
-    assert report["subject"] == {"height": 1.68, "mass": 61.0}
+    assert {k: report["subject"][k] for k in ("height", "mass")} == {"height": 1.68, "mass": 61.0}
     qref = np.load(tmp_path / "a" / "traces.npz")["qref"]
     np.testing.assert_array_equal(qref, _qref_for(period=2.2))
     assert not np.array_equal(qref, _qref_for())
@@ -461,7 +462,7 @@ def test_evaluate_takes_the_period_and_subject_of_a_predicted_gains_file(tmp_pat
     assert cli.main(argv) == 0
     assert capsys.readouterr().out.splitlines()[0] == f"height 1.68 m from {pred}"
     report = json.loads((tmp_path / "b" / "metrics.json").read_text())
-    assert report["subject"] == {"height": 1.68, "mass": 70.0}
+    assert {k: report["subject"][k] for k in ("height", "mass")} == {"height": 1.68, "mass": 70.0}
     np.testing.assert_array_equal(
         np.load(tmp_path / "b" / "traces.npz")["qref"], _qref_for(period=1.8)
     )
