@@ -180,6 +180,7 @@ def subject_for(
     flags = {
         k: v for k, v in (("height", height), ("mass", mass), ("period", period)) if v is not None
     }
+    recorded = {k: v for k, v in recorded.items() if v is not None}  # a block's null height
     tuned = "model" in recorded
     if not recorded:
         if subject_from == "gains":
@@ -207,8 +208,9 @@ def subject_for(
         taken = {k: v for k, v in recorded.items() if k in applies and k not in flags}
         return Subjected(cfg.override(config, **{**flags, **taken}), taken, recorded, None)
     clashes = []
-    if tuned and (why := _model_differs(config, recorded)):
-        clashes.append(why)
+    model_clash = _model_differs(config, recorded) if tuned else None
+    if model_clash:
+        clashes.append(model_clash)
     ours = _values(config)
     # An explicit --subject-from gains takes the gains' subject over the config's, not a flag's.
     stated = _stated(config) if subject_from is None else set()
@@ -223,13 +225,21 @@ def subject_for(
     if theirs:
         clashes.append(f"the config's {_text(theirs)}")
     if clashes:
-        made = _text({k: recorded[k] for k in applies if k in recorded})
-        way = (
-            "drop it, or pass --subject-from config to simulate that one deliberately"
-            if subject_from == "gains"
-            else "pass --subject-from gains to simulate the gains' subject, or --subject-from "
-            "config to simulate that one deliberately"
-        )
+        made = _text(recorded)
+        given = [f"--{k}" for k in applies if k in recorded and k in flags]
+        given = [g for g in given if any(c.startswith(g + " ") for c in clashes)]
+        if model_clash:
+            way = "pass --config with the model they were tuned on, or --subject-from config"
+        elif given:
+            way = (
+                f"drop {' and '.join(given)} to simulate the gains' subject, or pass "
+                "--subject-from config to simulate the one given deliberately"
+            )
+        else:
+            way = (
+                "pass --subject-from gains to simulate the gains' subject, or --subject-from "
+                "config to simulate the config's deliberately"
+            )
         raise GainsError(
             f"{_at(gains_name)}the gains were made for {made or recorded.get('model')}, but "
             f"{'; '.join(clashes)}: {way}"
