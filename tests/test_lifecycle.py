@@ -212,7 +212,7 @@ def test_user_errors_import_nothing():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     loaded = "['exojax', 'exojax.core', 'exojax.core.joints', 'exojax.runs', 'exojax.runs.args', "
-    loaded += "'exojax.runs.jsonio', 'exojax.runs.lifecycle'] False"
+    loaded += "'exojax.runs.jsonio', 'exojax.runs.lifecycle', 'exojax.runs.lock'] False"
     assert out.strip() == loaded
 
 

@@ -18,7 +18,7 @@ from exojax import cli, tuning
 from exojax import config as cfg
 from exojax.cohort import pipeline as cohort
 from exojax.experiments import compare, methods
-from exojax.runs import lifecycle, run_dir
+from exojax.runs import lifecycle, lock, run_dir
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TINY = "[run]\nsteps = 100\nbackend = 'mujoco'\n[swarm]\nparticles = 3\niterations = 1\n"
@@ -105,9 +105,9 @@ def test_a_run_started_while_one_runs_is_refused_touching_nothing(finished, tmp_
     was. Once the holder ends, its lock file is gone."""
     out = _copy(finished, kind, tmp_path)
     directory = run_dir.directory(out) if kind == "tune" else cohort.directory(out)
-    with lifecycle.ownership():
+    with lock.ownership():
         directory.check(resume=False, force=True)
-        holder = json.loads((out / lifecycle.LOCK).read_text())
+        holder = json.loads((out / lock.LOCK).read_text())
         assert holder["pid"] == os.getpid() and holder["command"] == f"exojax {kind}"
         before = _state(out)
         code = "import sys; from exojax import cli; sys.exit(cli.main(sys.argv[1:]))"
@@ -121,7 +121,7 @@ def test_a_run_started_while_one_runs_is_refused_touching_nothing(finished, tmp_
             line,
         ), line
         assert _state(out) == before
-    assert not (out / lifecycle.LOCK).exists()
+    assert not (out / lock.LOCK).exists()
     assert (out / "notes.txt").read_text() == "mine"
 
 
@@ -177,7 +177,7 @@ def test_a_running_tune_refuses_a_forced_tune_and_cohort_and_ends_as_its_own(
     assert first.returncode == 0, err
     assert json.loads((out / "config.json").read_text())["run"]["seed"] == 0
     assert json.loads((out / "result.json").read_text())["seed"] == 0
-    assert not (out / lifecycle.LOCK).exists() and (out / "notes.txt").read_text() == "mine"
+    assert not (out / lock.LOCK).exists() and (out / "notes.txt").read_text() == "mine"
 
 
 def test_two_locks_in_one_directory_one_wins(tmp_path):
@@ -186,8 +186,8 @@ def test_two_locks_in_one_directory_one_wins(tmp_path):
     out = tmp_path / "new" / "run"
     code = """
 import sys
-from exojax.runs import lifecycle, run_dir
-with lifecycle.ownership():
+from exojax.runs import lifecycle, lock, run_dir
+with lock.ownership():
     try:
         run_dir.directory(sys.argv[1]).check(resume=False, force=True)
     except lifecycle.RunError as err:
@@ -227,14 +227,14 @@ def test_the_lock_of_a_dead_run_is_taken_over(finished, tmp_path, capsys):
         "started": "2026-01-01T00:00:00Z",
     }
     out = tmp_path / "run"
-    _write(out, lifecycle.LOCK, json.dumps(stale))
+    _write(out, lock.LOCK, json.dumps(stale))
     with run_dir.directory(out).owned():
-        holder = json.loads((out / lifecycle.LOCK).read_text())
+        holder = json.loads((out / lock.LOCK).read_text())
         assert holder["pid"] == os.getpid() and holder["started"] != stale["started"]
     assert list(out.iterdir()) == []
-    _write(out, lifecycle.LOCK, json.dumps(stale))
+    _write(out, lock.LOCK, json.dumps(stale))
     assert cli.main(_argv("tune", finished, out)) == 0
-    assert (out / "result.json").exists() and not (out / lifecycle.LOCK).exists()
+    assert (out / "result.json").exists() and not (out / lock.LOCK).exists()
 
 
 # Runs of another kind.

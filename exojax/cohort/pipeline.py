@@ -43,7 +43,7 @@ from exojax.cohort.patients import DEFAULT_ID, CohortError, Patient, patient_see
 from exojax.control import margin_floor
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
-from exojax.runs import lifecycle, run_dir
+from exojax.runs import lifecycle, lock, run_dir
 from exojax.tuning import loop as tuning_loop
 from exojax.tuning import zn_stage as zn_record
 
@@ -238,7 +238,7 @@ def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[tuning_loop.Run], dic
     return runs, which
 
 
-@lifecycle.owning
+@lock.owning
 def run(
     config: cfg.Config,
     out: pathlib.Path,

@@ -6,13 +6,9 @@ through `run_command`, so that bad input is one line on stderr and exit status 2
 traceback, whatever module raised it.
 
 A run directory has one writer: `check` (and `start`, `starting`, for a command that skips
-`check`) takes an OS lock (`fcntl.flock` on DIR/.exojax-lock, which names the holder's pid, host,
-command and start time) before it refuses or removes anything, and the lock is held until the
-command ends (`run_command`; `ownership()` or `@owning` for a run started from Python). A second
-run into the directory meanwhile is refused in one line naming the holder, touching nothing. The
-kernel drops the lock of a process that dies: a lock file left by a dead run is taken over. A
-directory inside one this process holds (a comparison's runs/ and batch/) takes no lock of its
-own. Outside a command or an `ownership()` no lock is taken.
+`check`) takes its lock (`exojax.runs.lock`) before it refuses or removes anything, held until
+the command ends (`run_command`), so a second run into the directory meanwhile is refused in one
+line naming the holder, touching nothing.
 
 Every run records its kind first, in DIR/.exojax-run.json (kind, the files it writes, exojax's
 version); `check` refuses a directory holding a run of another kind, told by that manifest or,
@@ -56,19 +52,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import datetime
-import fcntl
-import functools
 import json
-import os
 import pathlib
 import shutil
-import socket
 import sys
-import time
 from collections.abc import Callable, Iterator, Sequence
 
-from exojax.runs import jsonio
+from exojax.runs import jsonio, lock
 from exojax.runs.args import UsageError
 
 EXIT_USAGE = 2
@@ -93,8 +83,6 @@ USER_ERRORS = (
 # The hidden folder, inside a run directory, where a new run keeps the files of the run it
 # replaces until its first stage has succeeded (`RunDir.starting`).
 SET_ASIDE = ".replaced"
-# The lock file a running run holds (flock) and which names it; removed when the run ends.
-LOCK = ".exojax-lock"
 # The manifest every run writes first: its kind, its files and exojax's version.
 MANIFEST = ".exojax-run.json"
 
@@ -234,14 +222,14 @@ class RunDir:
         if manifest is not None and manifest["kind"] == self.kind_name:
             listed = manifest.get("files")
             for name in listed if isinstance(listed, list) else ():
-                if _plain_name(name) and name not in names and name != LOCK:
+                if _plain_name(name) and name not in names and name != lock.LOCK:
                     names.append(name)
         return names
 
     def _write_manifest(self) -> None:
         """The run's manifest, the first file a run writes (none in a directory of a run this
         process holds: that run's manifest covers it)."""
-        if _held_above(self.path):
+        if lock.held_above(self.path):
             return
         files = [name for name in self.files if name != SET_ASIDE]
         jsonio.write_json(
@@ -249,49 +237,20 @@ class RunDir:
         )
 
     def _lock(self) -> None:
-        """Take the directory's lock for the rest of the command (`ownership`); nothing outside
-        one, nor where this process holds the directory or one above it.
+        """Take the directory's lock for the rest of the command (`lock.ownership`); nothing
+        outside one, nor where this process holds the directory or one above it.
 
         Raises:
             RunError: another process holds the directory (or one above it).
             OSError: the directory cannot be made.
         """
-        if not _SCOPES:
+        if not lock.active() or lock.held(self.path):
             return
-        key = _key(self.path)
-        if key in _HELD or _held_above(self.path):
-            return
-        for above in key.parents:
-            _refuse_if_held_elsewhere(above, self.path)
-        created = [p for p in (self.path, *self.path.parents) if not p.exists()]
-        for _ in range(20):
-            self.path.mkdir(parents=True, exist_ok=True)
-            try:
-                fd = os.open(self.path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-            except FileNotFoundError:  # the directory removed meanwhile by a run that ended
-                continue
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                holder = _holder(fd)
-                os.close(fd)
-                raise RunError(_in_use(self.path, holder)) from None
-            if not _is_at(fd, self.path / LOCK):  # unlinked by the run that just ended
-                os.close(fd)
-                continue
-            now = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-            info = {
-                "pid": os.getpid(),
-                "host": socket.gethostname(),
-                "command": COMMANDS.get(self.kind_name, (f"exojax {self.kind}",))[0],
-                "started": now,
-            }
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
-            _HELD[key] = _Held(fd, self.path / LOCK, tuple(created))
-            _SCOPES[-1].append(key)
-            return
-        raise RunError(f"{self.path}: its lock could not be taken; try again")
+        command = COMMANDS.get(self.kind_name, (f"exojax {self.kind}",))[0]
+        try:
+            lock.take(self.path, command)
+        except lock.InUse as err:
+            raise RunError(str(err)) from None
 
     def clear(self) -> None:
         """Remove the run's files (`files`, and those its manifest lists) and only those: a
@@ -387,7 +346,7 @@ class RunDir:
         Raises:
             RunError: another process holds the directory.
         """
-        with ownership():
+        with lock.ownership():
             self._lock()
             yield self
 
@@ -420,120 +379,6 @@ class RunDir:
             yield store
         finally:
             store.close()
-
-
-# The locks this process holds, by directory (resolved), and the scopes that release them: a
-# lock is held until the innermost `ownership()` open when it was taken ends.
-@dataclasses.dataclass(frozen=True)
-class _Held:
-    fd: int
-    file: pathlib.Path
-    created: tuple[pathlib.Path, ...]  # the folders made for the lock, innermost first
-
-
-_HELD: dict[pathlib.Path, _Held] = {}
-_SCOPES: list[list[pathlib.Path]] = []
-
-
-@contextlib.contextmanager
-def ownership() -> Iterator[None]:
-    """A command's (or a Python caller's) hold on the run directories it writes: a lock a
-    `RunDir` takes within the block is released when the block ends, its lock file removed and
-    the folders made for it removed where they are still empty. `run_command` opens one around
-    every command."""
-    _SCOPES.append([])
-    try:
-        yield
-    finally:
-        for key in reversed(_SCOPES.pop()):
-            _release(key)
-
-
-def owning(function: Callable) -> Callable:
-    """`function` run within an `ownership()`: for an entry point called from Python (a tune
-    from a notebook) that should hold its run directory while it runs."""
-
-    @functools.wraps(function)
-    def owned(*args, **kwargs):
-        with ownership():
-            return function(*args, **kwargs)
-
-    return owned
-
-
-def _release(key: pathlib.Path) -> None:
-    held = _HELD.pop(key, None)
-    if held is None:
-        return
-    with contextlib.suppress(OSError):  # gone with its directory (a temporary one)
-        held.file.unlink()  # while still locked: a run waiting on it retries on the new file
-    os.close(held.fd)
-    for folder in held.created:
-        with contextlib.suppress(OSError):  # not empty: the run wrote there
-            folder.rmdir()
-
-
-def _key(path: pathlib.Path) -> pathlib.Path:
-    return pathlib.Path(os.path.abspath(path)).resolve()
-
-
-def _held_above(path: pathlib.Path) -> bool:
-    """Whether this process holds a directory above `path` (a comparison's, for its runs/)."""
-    return any(above in _HELD for above in _key(path).parents)
-
-
-def _refuse_if_held_elsewhere(above: pathlib.Path, path: pathlib.Path) -> None:
-    """Refuse `path` where another process holds the run directory `above` it."""
-    try:
-        fd = os.open(above / LOCK, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        raise RunError(_in_use(path, _holder(fd), inside=above)) from None
-    finally:
-        os.close(fd)
-
-
-def _is_at(fd: int, path: pathlib.Path) -> bool:
-    """Whether the open file `fd` is the one at `path` now."""
-    try:
-        there = os.stat(path)
-    except FileNotFoundError:
-        return False
-    mine = os.fstat(fd)
-    return (mine.st_dev, mine.st_ino) == (there.st_dev, there.st_ino)
-
-
-def _holder(fd: int) -> dict:
-    """What a lock file says of the run holding it ({} where it cannot tell): read a few times,
-    as a run that has just taken the lock writes it a moment later."""
-    for _ in range(10):
-        try:
-            holder = json.loads(os.pread(fd, 4096, 0).decode())
-        except (OSError, ValueError):
-            holder = None
-        if isinstance(holder, dict) and "pid" in holder:
-            return holder
-        time.sleep(0.05)
-    return {}
-
-
-def _in_use(path: pathlib.Path, holder: dict, inside: pathlib.Path | None = None) -> str:
-    """`DIR is in use by pid 1234 (exojax tune, started ...); wait for it or choose another
-    --out` (`DIR is inside RUN, in use by ...` where the holder holds RUN, a folder above)."""
-    wait = "wait for it or choose another --out"
-    subject = f"{path} is in use" if inside is None else f"{path} is inside {inside}, in use"
-    if not holder:
-        return f"{subject} by another process; {wait}"
-    host = holder.get("host")
-    where = "" if host in (None, socket.gethostname()) else f" on {host}"
-    started = holder.get("started")
-    parts = [str(holder["command"])] if holder.get("command") else []
-    parts += [f"started {started}"] if started else []
-    what = f" ({', '.join(parts)})" if parts else ""
-    return f"{subject} by pid {holder['pid']}{where}{what}; {wait}"
 
 
 def _article(noun: str) -> str:
@@ -610,7 +455,7 @@ def run_command(
         `main`'s status, 2 for bad input (and for an OSError), 130 when interrupted.
     """
     try:
-        with ownership():  # the run directories the command locks, released as it ends
+        with lock.ownership():  # the run directories the command locks, released as it ends
             return main(argv)
     except Exception as err:
         if not isinstance(err, (*user_errors(errors), OSError)):

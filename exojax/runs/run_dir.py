@@ -15,7 +15,7 @@ import pathlib
 
 from exojax import config as cfg
 from exojax.engines.choice import Choice
-from exojax.runs import export, jsonio, lifecycle
+from exojax.runs import export, jsonio, lifecycle, lock
 from exojax.runs.lifecycle import (
     RunError as RunError,  # the refusals' type, where callers look for it
 )
@@ -33,7 +33,7 @@ RUN_FILES = (
 
 
 # A tune's entry point called from Python holds its directory while it runs: `@owning`.
-owning = lifecycle.owning
+owning = lock.owning
 
 
 def directory(out: pathlib.Path) -> lifecycle.RunDir:
