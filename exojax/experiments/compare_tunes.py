@@ -119,10 +119,8 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
     engine call per iteration, each ending where `exojax.tuning.run` ends it alone; their run
     directories runs/<name>/ written as `exojax.tuning.run` writes them. Checkpointed every
     iteration in batch/; False where `stop_after` ended them."""
-    from exojax.runs import run_dir  # noqa: PLC0415
     from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
-    from exojax.tuning import on_task  # noqa: PLC0415
-    from exojax.tuning import result as tuning_result  # noqa: PLC0415
+    from exojax.tuning import on_task, tune  # noqa: PLC0415
 
     choices = prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
@@ -141,18 +139,8 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
         return False
     for (name, run_config), outcome in zip(configs.items(), outcomes, strict=True):
         wall_s = outcome.history["elapsed_s"][-1]  # the batch's, shared by its runs
-        result = tuning_result.finished_result(
-            run_config,
-            task,
-            choices[name],
-            outcome.gains,
-            outcome.itae,
-            outcome.zn_itae,
-            zn_result,
-            wall_s,
-            outcome.final_set,
-        )
-        run_dir.write(out / "runs" / name, result, outcome.history)
+        folder = out / "runs" / name
+        tune.write_outcome(folder, run_config, task, choices[name], outcome, zn_result, wall_s)
     return True
 
 

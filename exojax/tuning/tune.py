@@ -101,6 +101,12 @@ def _run(config, out, task, choice, zn_result, started, stop_after, progress) ->
     first = outcome.first_iteration
     earlier = outcome.history["elapsed_s"][first - 1] if first else 0.0
     wall_s = time.perf_counter() - started + earlier
+    return write_outcome(out, config, task, choice, outcome, zn_result, wall_s)
+
+
+def write_outcome(out: pathlib.Path, config, task, choice, outcome, zn_result, wall_s) -> dict:
+    """A finished run's outputs in its directory `out` (result.json, history.json, gains.yaml,
+    the figure) from its `exojax.tuning.loop.Outcome`; result.json's content."""
     result = result_json.finished_result(
         config,
         task,
