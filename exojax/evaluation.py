@@ -7,6 +7,8 @@ pools them; a separate one (6 joints) per joint. Gains are read and checked by
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import pathlib
 
 import numpy as np
@@ -14,6 +16,7 @@ import numpy as np
 from exojax.config import Config, ConfigError, build_task
 from exojax.control import margins
 from exojax.core import gainset, metrics
+from exojax.core.gainset import GainsError
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.runs import gains_files, jsonio
@@ -46,6 +49,10 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         )
     gain_set = gains_files.coerce(gains)
     task = build_task(config)
+    robot = getattr(gain_set, "robot", None)
+    lowered = None
+    if robot is not None:  # a gains.yaml: its controller as the file says it, or refused
+        task, lowered = robot_task(task, robot, getattr(gain_set, "source", "") or "gains.yaml")
     if backend == "mjx":
         from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
 
@@ -71,10 +78,112 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
     # The set's stability margins: each joint's loop linearised at poses of the gait.
     report["margins"] = margins.of_task(task, gain_set, config.gait.period, config.zn)
     report["margin_flags"] = margins.flags(report["margins"])
+    if lowered:
+        # The torque limits the gains file's u_clamp lowered the model's to, N m by joint.
+        report["torque_limit_nm"] = dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit)))
     report["backend"] = backend
     report["steps"] = int(task.steps)
     report["dt"] = task.dt
     return report, tr
+
+
+# What exojax's law (`exojax.core.pid`) runs, in pid_controller's terms.
+ANTIWINDUP = "conditional_integration"
+_TOLERANCE = 1e-9  # relative, for N m and s read back from a file
+
+
+def robot_task(task, robot: dict, source: str):
+    """The task with a gains file's controller (`export.robot_settings`): its u_clamp as the
+    torque limits where below the model's; refused where the file says what the simulation
+    cannot run or the config contradicts.
+
+    Returns:
+        (task, lowered): the task to simulate, and {role: N m} of the limits the file lowered.
+
+    Raises:
+        GainsError: one line naming the file's value and the config's (or the law's).
+    """
+    at = f"{source}: "
+    rate = robot.get("update_rate")
+    ours = 1.0 / task.control_dt
+    if rate is not None:
+        if isinstance(rate, bool) or not isinstance(rate, int | float) or rate <= 0:
+            raise GainsError(f"{at}controller_manager update_rate must be a positive number")
+        if round(ours) != rate:
+            raise GainsError(
+                f"{at}controller_manager update_rate is {rate:g} Hz but the config's controller "
+                f"runs at {ours:g} Hz (loop.control_every {task.loop.control_every} x physics "
+                f"step {task.dt:g} s): pass the config the gains were tuned with, or write "
+                f"update_rate: {round(ours)}"
+            )
+    tau = robot.get("derivative_filter_tau_s")
+    if tau is not None and not _close(tau, task.control.derivative_tau):
+        raise GainsError(
+            f"{at}derivative_filter_tau_s is {tau:g} s but the config's control.derivative_tau "
+            f"is {task.control.derivative_tau:g} s: pass the config the gains were tuned with"
+        )
+    law, config_law = robot.get("law"), getattr(task.control, "law", "exojax")
+    if law is not None and law != config_law:
+        raise GainsError(
+            f"{at}the gains were tuned with law {law!r} but the config's is {config_law!r}: "
+            "pass the config the gains were tuned with"
+        )
+    names = robot.get("names", {})
+    limits = np.array(task.adr.torque_limit, dtype=float)
+    lowered = {}
+    for k, role in enumerate(JOINT_NAMES):
+        entry = robot.get("joints", {}).get(role) or {}
+        key = f"{at}pid_controller gains.{names.get(role, role)}"
+        strategy = entry.get("antiwindup_strategy", ANTIWINDUP)
+        if strategy != ANTIWINDUP:
+            raise GainsError(
+                f"{key}.antiwindup_strategy is {strategy!r} but exojax's law (the config's) "
+                f"runs {ANTIWINDUP!r}: write antiwindup_strategy: {ANTIWINDUP}"
+            )
+        for name, unbounded in (("i_clamp_max", math.inf), ("i_clamp_min", -math.inf)):
+            value = _number(entry.get(name, unbounded), f"{key}.{name}")
+            if value != unbounded:
+                raise GainsError(
+                    f"{key}.{name} is {value:g} but exojax's law has no integral clamp: write "
+                    f"{name}: {'.inf' if unbounded > 0 else '-.inf'}"
+                )
+        ff = _number(entry.get("feedforward_gain", 0.0), f"{key}.feedforward_gain")
+        if ff != 0:
+            raise GainsError(f"{key}.feedforward_gain is {ff:g}: exojax's law has no feed-forward")
+        if "u_clamp_max" not in entry and "u_clamp_min" not in entry:
+            continue  # an older file: the model's limit, as it was tuned
+        top = _number(entry.get("u_clamp_max", math.inf), f"{key}.u_clamp_max")
+        bottom = _number(entry.get("u_clamp_min", -math.inf), f"{key}.u_clamp_min")
+        if not _close(top, -bottom):
+            raise GainsError(
+                f"{key}: u_clamp_max {top:g} and u_clamp_min {bottom:g} N m are not symmetric: "
+                "exojax's law clamps to +-one limit"
+            )
+        if top <= 0:
+            raise GainsError(f"{key}.u_clamp_max is {top:g} N m: it must be positive")
+        if top > limits[k] and not _close(top, limits[k]):
+            raise GainsError(
+                f"{key}.u_clamp_max is {top:g} N m but the model's torque limit there is "
+                f"{limits[k]:g} N m: lower it to at most {limits[k]:g}, or pass the config of "
+                "the model the gains were tuned on"
+            )
+        if top < limits[k] and not _close(top, limits[k]):
+            limits[k] = top
+            lowered[role] = float(top)
+    if lowered:
+        limits.flags.writeable = False
+        task = dataclasses.replace(task, adr=dataclasses.replace(task.adr, torque_limit=limits))
+    return task, lowered
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise GainsError(f"{where} must be a number, got {value!r}")
+    return float(value)
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(float(a), float(b), rel_tol=_TOLERANCE, abs_tol=0.0)
 
 
 def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:

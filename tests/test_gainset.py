@@ -156,8 +156,10 @@ def test_gains_yaml_has_pid_controller_names_and_reads_back(tmp_path, values, si
     }
     assert params["gains"]["ankle_l"]["u_clamp_max"] == 60.0
     assert raw["controller_manager"]["ros__parameters"]["update_rate"] == 500
-    assert raw["exojax"] == {
+    assert "exojax" not in raw  # exojax's keys are a node's parameters (rcl's format)
+    assert raw["exojax_tuning"]["ros__parameters"] == {
         "sides": sides,
+        "law": "exojax",
         "control_period_s": 0.002,
         "derivative_filter_tau_s": 0.005,
         "antiwindup": "conditional_integration",
@@ -248,17 +250,18 @@ def test_coerce_takes_what_a_notebook_holds(tmp_path):
     ],
 )
 def test_joint_names_that_are_not_strings_are_one_line(tmp_path, names, shown):
-    """gains.yaml's exojax.joint_names maps names to names: anything else is one GainsError
+    """gains.yaml's exojax_tuning joint_names maps names to names: anything else is one GainsError
     line naming the file and the entry, not a TypeError from a list used as a key."""
     raw = yaml.safe_load(export.gains_yaml(_result(SHARED)))  # a written file, then spoiled
-    raw["exojax"]["joint_names"] = names
+    raw["exojax_tuning"]["ros__parameters"]["joint_names"] = names
     path = tmp_path / "gains.yaml"
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(gainset.GainsError) as err:
         gains_files.load(path)
     message = str(err.value)
     assert "\n" not in message and str(path) in message, message
-    assert "exojax.joint_names" in message and shown in message, message
+    assert "exojax_tuning.ros__parameters.joint_names" in message, message
+    assert shown in message, message
 
 
 def test_a_predicted_gains_file_says_whom_it_was_predicted_for(tmp_path):

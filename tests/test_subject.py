@@ -69,6 +69,11 @@ def tune(tmp_path_factory):
     return run
 
 
+def _exojax_keys(path: pathlib.Path) -> dict:
+    """gains.yaml's exojax keys: the exojax_tuning node's parameters."""
+    return yaml.safe_load(path.read_text())["exojax_tuning"]["ros__parameters"]
+
+
 def _patient_config(out: pathlib.Path, pid: str) -> cfg.Config:
     """The config a cohort tuned patient `pid` in: the cohort's, with its subject and period."""
     from exojax.cohort import pipeline
@@ -149,7 +154,7 @@ def test_subject_from_config_is_accepted_and_recorded(cohort, tmp_path, capsys):
 
 
 def test_every_output_of_a_cohort_holds_the_subject_block(cohort):
-    """Each patient's result.json and gains.yaml (its `exojax:` block) name the patient; the
+    """Each patient's result.json and gains.yaml (its exojax_tuning node) name the patient; the
     robust set names the patients it was tuned over."""
     out, result = cohort
     for patient in result["patients"]:
@@ -160,7 +165,7 @@ def test_every_output_of_a_cohort_holds_the_subject_block(cohort):
         assert set(block) == BLOCK_KEYS
         expected = (patient["height"], patient["mass"], patient["period"], "built-in")
         assert (block["height"], block["mass"], block["period"], block["model"]) == expected
-        from_yaml = yaml.safe_load((folder / "gains.yaml").read_text())["exojax"]["subject"]
+        from_yaml = _exojax_keys(folder / "gains.yaml")["subject"]
         assert from_yaml == block
         assert gains_files.load_made_for(folder / "gains.yaml")["mass"] == patient["mass"]
     robust = result["robust"]["subject"]
@@ -174,7 +179,7 @@ def test_every_output_of_a_tune_holds_the_subject_block(tune, tmp_path, capsys):
     result = json.loads((tune / "result.json").read_text())
     block = {"height": 1.755, "mass": 74.2, "period": 2.0, "sides": "shared", "model": "built-in"}
     assert result["subject"] == block
-    assert yaml.safe_load((tune / "gains.yaml").read_text())["exojax"]["subject"] == block
+    assert _exojax_keys(tune / "gains.yaml")["subject"] == block
     ev = tmp_path / "ev"
     assert cli.main(["evaluate", "--gains", str(tune / "result.json"), "--out", str(ev)]) in (0, 1)
     assert capsys.readouterr().out.startswith("ITAE ")

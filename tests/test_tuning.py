@@ -431,7 +431,7 @@ def test_separate_sides_tune_six_joints_apart(separate_run):
     for best in history["best"].values():
         assert all(b2 <= b1 for b1, b2 in zip(best, best[1:], strict=False))
     ros = yaml.safe_load((out / "gains.yaml").read_text())
-    assert ros["exojax"]["sides"] == "separate"
+    assert ros["exojax_tuning"]["ros__parameters"]["sides"] == "separate"
     pid = ros["pid_controller"]["ros__parameters"]["gains"]
     assert pid["knee_r"]["p"] == result["gains"]["knee_r"]["kp"]
     assert pid["knee_l"]["p"] == result["gains"]["knee_l"]["kp"]

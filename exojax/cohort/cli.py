@@ -7,6 +7,9 @@ a new patient's gains from a cohort's schedule.
     python -m exojax evaluate --gains gains.json --config runs/cohort/config.json \\
         --height 1.68 --mass 61 --out eval
 
+`--out` ending in .yaml or .yml is the robot's gains file (gains.yaml, as a tune writes it: in
+the controller of the cohort's config.json beside the schedule, for the patient's height, mass
+and period), which `exojax evaluate` reads; any other name a gains JSON, as before.
 `--out` may replace an existing gains file but not one of a tune's or a cohort's own files.
 A prediction outside the schedule's fit range is written all the same, with one warning line
 on stderr naming the values and the range: the schedule predicts there at the range's edge (a
@@ -39,7 +42,12 @@ def add_parser(sub) -> None:
     p.add_argument("--height", type=positive_float("--height"), required=True, help="m")
     p.add_argument("--mass", type=positive_float("--mass"), required=True, help="kg")
     p.add_argument("--period", type=positive_float("--period"), help="gait period, s")
-    p.add_argument("--out", type=pathlib.Path, required=True, help="gains file (JSON) to write")
+    p.add_argument(
+        "--out",
+        type=pathlib.Path,
+        required=True,
+        help="gains file to write: gains.yaml (the robot's, for .yaml/.yml) or JSON",
+    )
 
 
 def main(args) -> int:
@@ -119,9 +127,38 @@ def predict(args) -> int:
         "period": period,
         "schedule": str(args.schedule),
     }
-    args.out.write_text(json.dumps(content, indent=2) + "\n")
+    if args.out.suffix in (".yaml", ".yml"):
+        _write_robot_file(args, content)
+    else:
+        args.out.write_text(json.dumps(content, indent=2) + "\n")
     print(f"gains for {args.height} m, {args.mass} kg, {period} s -> {args.out}")
     return 0
+
+
+def _write_robot_file(args, content: dict) -> None:
+    """The predicted gains as the robot's gains.yaml: the controller of the cohort's config (the
+    config.json beside the schedule) built for the patient, whom it names in its subject."""
+    from exojax.runs import gains_files  # noqa: PLC0415
+    from exojax.tuning import result as tuning_result  # noqa: PLC0415
+
+    path = args.schedule.parent / "config.json"
+    if not path.exists():
+        raise UsageError(
+            f"exojax cohort predict: --out {args.out} (a robot gains.yaml) needs the cohort's "
+            f"config.json beside {args.schedule}: name a .json --out instead"
+        )
+    config = cfg.override(
+        cfg.load(path), height=args.height, mass=args.mass, period=content["period"]
+    )
+    sides = "separate" if len(content["gains"]) == 6 else "shared"
+    result = {
+        "gains": content["gains"],
+        "subject": gains_files.subject_block(config, sides),
+        "controller": tuning_result.controller(cfg.build_task(config)),
+        "predicted_from": content["schedule"],
+    }
+    origin = f"predicted by exojax's cohort schedule {args.schedule}"
+    gains_files.warn(args.out, gains_files.write_robot_file(args.out, result, origin))
 
 
 def _check_not_a_run_file(out: pathlib.Path) -> None:

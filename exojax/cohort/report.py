@@ -1,5 +1,5 @@
-"""A cohort run's outputs: cohort.json, schedule.json, report.md, patients/<id>/gains.yaml and
-the figures (gains against height and mass with the schedule drawn through them; the held-out
+"""A cohort run's outputs: cohort.json, schedule.json, report.md, patients/<id>/gains.yaml,
+robust/gains.yaml (the robust set's robot file) and the figures (gains against height and mass with the schedule drawn through them; the held-out
 ITAE ratio per method)."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
-from exojax.runs import export, gains_files, jsonio, markdown
+from exojax.runs import gains_files, jsonio, markdown
 from exojax.tuning import result as tuning_result
 
 
@@ -112,9 +112,16 @@ def result(plan_, choice, zn_results, outcomes, which, answers) -> dict:
 
 
 def write(out: pathlib.Path, plan_, result_: dict, outcomes, which, answers) -> None:
-    """Every output into `out`."""
+    """Every output into `out`; a warning a robot file carries on stderr, once."""
+    warnings = []
     for pid, i in which["per_patient"].items():
-        _patient_files(out / "patients" / pid, plan_.configs[pid], result_, outcomes[i], pid)
+        warnings += _patient_files(
+            out / "patients" / pid, plan_.configs[pid], result_, outcomes[i], pid
+        )
+    if "robust" in result_:
+        warnings += _robust_files(out / "robust", plan_.configs[DEFAULT_ID], result_)
+    for line in dict.fromkeys(warnings):
+        gains_files.warn(f"{out}'s gains.yaml files", [line])
     if answers["schedule"] is not None:
         (out / "schedule.json").write_text(json.dumps(answers["schedule"], indent=2) + "\n")
     jsonio.write_json(out / "cohort.json", result_)
@@ -127,8 +134,8 @@ def write(out: pathlib.Path, plan_, result_: dict, outcomes, which, answers) -> 
         figures.heldout_ratios(result_["headline"], out / "heldout_ratio.png")
 
 
-def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, pid) -> None:
-    """patients/<id>/result.json and gains.yaml, shaped as a tune's."""
+def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, pid) -> list:
+    """patients/<id>/result.json and gains.yaml, shaped as a tune's; gains.yaml's warnings."""
     folder.mkdir(parents=True, exist_ok=True)
     zn_result = json.loads((folder / "zn.json").read_text())
     one = tuning_result.make_result(
@@ -145,7 +152,27 @@ def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, p
     one["controller"] = tuning_result.controller(cfg.build_task(config))
     jsonio.write_json(folder / "result.json", one)
     jsonio.write_json(folder / "history.json", outcome.history)
-    (folder / "gains.yaml").write_text(export.gains_yaml(one))
+    return gains_files.write_robot_file(folder / "gains.yaml", one)
+
+
+def _robust_files(folder: pathlib.Path, config: cfg.Config, result_: dict) -> list:
+    """robust/gains.yaml: the robust set's robot file, in the default subject's controller (the
+    patients share the model's joints and the loop); its subject names the training patients
+    and no one height, mass or period. The warnings it carries."""
+    folder.mkdir(parents=True, exist_ok=True)
+    robust, p = result_["robust"], result_["parameters"]
+    one = {
+        "gains": robust["gains"],
+        "subject": {k: v for k, v in robust["subject"].items() if v not in (None, [])},
+        "controller": tuning_result.controller(cfg.build_task(config)),
+    }
+    how = robust["aggregate"] + (f" {robust['alpha']:g}" if robust["aggregate"] == "cvar" else "")
+    origin = (
+        f"tuned by exojax for a cohort, robust over {len(robust['subject']['patients'])} "
+        f"training patients ({how}; {p['method']}, {p['iterations']} iterations x "
+        f"{p['particles']} particles, seed {p['seed']}, sides {p['sides']})"
+    )
+    return gains_files.write_robot_file(folder / "gains.yaml", one, origin)
 
 
 def _g(value: float) -> str:

@@ -1,11 +1,14 @@
 """The robot's gains file: gains.yaml for ros2_controllers' `pid_controller`, written from a
 tune's result and read back into a gain set.
 
-gains.yaml holds the gains in pid_controller's names (`{p, i, d}` per joint, keyed by the robot's
-joint names), the controller manager's rate, the same gains in the `joint_trajectory_controller`
-block earlier exojax versions wrote (still read), and exojax's own keys (`exojax.sides`,
-`exojax.joint_names`, `exojax.subject`, the loop it was tuned in). Everything here is pure:
-writing a file is `exojax.runs.run_dir`'s, reading one `exojax.runs.gains_files`'.
+gains.yaml is a ROS 2 parameter file: every top-level key is a node, its parameters under
+`ros__parameters`. `controller_manager` holds the update rate and pid_controller's plugin;
+`pid_controller` the gains and the clamps the simulation used, in the keys of the release's
+parameter definition (`PID_CONTROLLER_RELEASE`), keyed by the robot's joint names;
+`joint_trajectory_controller` the same p, i, d in the form earlier exojax versions wrote (still
+read); `exojax_tuning` exojax's own keys (sides, law, joint_names, subject, the loop it was
+tuned in), which earlier versions wrote as a top-level `exojax:` block (still read). Everything
+here is pure: writing a file is `exojax.runs.gains_files`', reading one too.
 """
 
 from __future__ import annotations
@@ -30,59 +33,137 @@ def to_ros2(gain_set: gainset.GainSet) -> dict:
     }
 
 
-# ros2_controllers' pid_controller and control_toolbox's PID parameters, as named in
-# https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html and
-# https://control.ros.org/rolling/doc/api/structcontrol__toolbox_1_1AntiWindupStrategy.html
+# The release whose parameter definition the pid_controller block follows: ros2_controllers
+# 6.9.0 (commit 94e74de35f9d04f313aca8f29df66c3a76004aa7), pid_controller/src/pid_controller.yaml
+# (generate_parameter_library). The block holds no key that file does not define.
+PID_CONTROLLER_RELEASE = "ros2_controllers 6.9.0 (94e74de35f9d04f313aca8f29df66c3a76004aa7)"
+PID_CONTROLLER_PLUGIN = "pid_controller/PidController"
+# The node that holds what only exojax reads (rcl's format: a node's parameters sit under
+# ros__parameters; no node of the robot is named so, so the robot ignores it).
+EXOJAX_NODE = "exojax_tuning"
+# The law a result was tuned with where it names none: exojax's own (`exojax.core.pid`).
+EXOJAX_LAW = "exojax"
+
 GAINS_YAML_HEADER = """\
-# PID gains tuned by exojax ({method}, {iterations} iterations x {particles} particles, seed {seed},
-# sides {sides}) and the controller they were tuned in.
-#
-# pid_controller (ros2_controllers; control_toolbox's PID), parameter names from
-#   https://control.ros.org/rolling/doc/ros2_controllers/pid_controller/doc/userdoc.html
+# PID gains {origin} and the controller they were tuned in.
+{warnings}#
+# A ROS 2 parameter file (rcl_yaml_param_parser's format: each top-level key a node, its
+# parameters under ros__parameters), for the controller manager to load.
+# pid_controller: ros2_controllers' PidController, its keys those of pid_controller/src/
+#   pid_controller.yaml in {release}:
 #   gains.<joint>.p, i, d: Kp (N m/rad), Ki (N m/(rad s)), Kd (N m s/rad) on e = q_ref - q (rad);
-#   u_clamp_max/min: the torque limit (N m); antiwindup_strategy: conditional_integration;
-#   i_clamp_max/min: unbounded (exojax's law has no integral clamp).
+#   u_clamp_max/min: the torque limit the gains were simulated with (N m); antiwindup_strategy:
+#   conditional_integration; i_clamp_max/min: unbounded (exojax's law has no integral clamp).
 #   The derivative is of the position error (reference_and_state_interfaces: [position]).
-# controller_manager.update_rate: 1 / control period (Hz).
-# joint_trajectory_controller.gains: the same p, i, d in the form earlier exojax versions wrote.
-# exojax (keys pid_controller has no name for):
+#   `exojax evaluate --gains` simulates u_clamp as written (at most the model's limit) and
+#   refuses an update_rate, antiwindup_strategy or i_clamp it cannot simulate.
+# controller_manager: update_rate = 1 / control period (Hz); pid_controller's plugin type.
+# joint_trajectory_controller.gains: the same p, i, d (by the robot's joint names) in the form
+#   earlier exojax versions wrote; the controller manager loads no such controller from here.
+# {node} (exojax's own keys, which no controller reads):
 #   sides: "shared" (left and right of a joint kind tuned as one) or "separate";
+#   law: the PID law simulated ("exojax": exojax.core.pid);
 #   control_period_s: the period the loop was tuned at (the controller's: [loop] control_every
 #     physics steps), s;
 #   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
 #   antiwindup: conditional_integration = the integral holds while the output is saturated and
 #     the error drives it further into saturation;
-#   torque_limit_nm: the actuators' limits, the clamp applied to the PID's output, N m;
+#   torque_limit_nm: the model's actuator limits (by role), N m;
 #   joint_names: exojax's role (hip_l ... ankle_r) -> the robot's joint, as pid_controller names
-#     it in dof_names and gains (the joint_trajectory_controller block keeps the roles);
-#   subject: whom the gains were tuned for: height (m) and mass (kg) (null for a model file,
+#     it in dof_names and gains;
+#   subject: whom the gains were tuned for: height (m) and mass (kg) (absent for a model file,
 #     used as written), gait period (s), sides, model ("built-in", or the MJCF's path and its
 #     model_sha256); `exojax evaluate` simulates this subject.
 """
 
 
+def law_warning(result: dict) -> str | None:
+    """Why pid_controller cannot run the law the gains were tuned with (one line), or None.
+
+    exojax's law filters the derivative (`derivative_tau_s` > 0); pid_controller has no filter
+    on its derivative term: on the robot the same gains act on an unfiltered derivative.
+    """
+    control = result["controller"]
+    tau = float(control.get("derivative_tau_s", 0.0))
+    if control.get("law", EXOJAX_LAW) == EXOJAX_LAW and tau > 0:
+        return (
+            f"pid_controller cannot run the law these gains were tuned with: exojax's derivative "
+            f"is low-pass filtered (tau {tau:g} s), pid_controller's is not"
+        )
+    return None
+
+
+def margin_warning(result: dict) -> str | None:
+    """One line where result.json says the set misses its stability-margin floor, else None."""
+    check = result.get("margin_check") or result.get("margin_floor")
+    if not isinstance(check, dict) or check.get("met", True):
+        return None
+    found = result.get("margins") or {}
+    gms = [m.get("gain_margin_db") for m in found.values() if isinstance(m, dict)]
+    pms = [m.get("phase_margin_deg") for m in found.values() if isinstance(m, dict)]
+    gm = min((g for g in gms if g is not None), default=None)
+    pm = min((p for p in pms if p is not None), default=None)
+    unstable = [k for k, m in found.items() if isinstance(m, dict) and m.get("stable") is False]
+    has = ", ".join(
+        [
+            f"gain margin {'inf' if gm is None else f'{gm:.1f}'} dB",
+            f"phase margin {'inf' if pm is None else f'{pm:.1f}'} deg",
+            *([f"unstable: {', '.join(unstable)}"] if unstable else []),
+        ]
+    )
+    return (
+        f"the set misses the stability-margin floor (gain margin >= "
+        f"{check.get('min_gain_margin_db', 0):g} dB, phase margin >= "
+        f"{check.get('min_phase_margin_deg', 0):g} deg): its worst are {has}"
+    )
+
+
+def _robot_names(control: dict) -> dict:
+    """role -> the robot's joint name (the roles themselves where the result names none)."""
+    return control.get("joint_names") or {role: role for role in JOINT_NAMES}
+
+
 def ros2_parameters(result: dict) -> dict:
-    """gains.yaml's content: pid_controller's parameters for the six joints, the controller
-    manager's rate, the former joint_trajectory_controller gains, and exojax's own keys."""
+    """gains.yaml's content: the controller manager's rate and plugin, pid_controller's
+    parameters for the six joints, the former joint_trajectory_controller gains, and exojax's
+    own keys in the `exojax_tuning` node; every value one rcl reads (no null, no empty list)."""
     gain_set = gainset.from_table(result["gains"])
     control = result["controller"]
     limits = control["torque_limit_nm"]
-    # The robot's joint names where its model names them otherwise than exojax's roles.
-    names = control.get("joint_names") or {role: role for role in JOINT_NAMES}
+    # The torque limit the simulation clamped to: the model's, or the one a file lowered it to.
+    clamp = control.get("u_clamp_nm") or limits
+    names = _robot_names(control)
+    by_role = to_ros2(gain_set)
     pid = {
         names[joint]: {
             **gains,
-            "u_clamp_max": limits[joint],
-            "u_clamp_min": -limits[joint],
+            "u_clamp_max": float(clamp[joint]),
+            "u_clamp_min": -float(clamp[joint]),
             "antiwindup_strategy": "conditional_integration",
             "i_clamp_max": math.inf,
             "i_clamp_min": -math.inf,
         }
-        for joint, gains in to_ros2(gain_set).items()
+        for joint, gains in by_role.items()
+    }
+    subject = {k: v for k, v in dict(result.get("subject") or {}).items() if v is not None}
+    own = {
+        "sides": gain_set.sides,
+        "law": control.get("law", EXOJAX_LAW),
+        "control_period_s": float(control["control_period_s"]),
+        "derivative_filter_tau_s": float(control["derivative_tau_s"]),
+        "antiwindup": control["antiwindup"],
+        "torque_limit_nm": {k: float(v) for k, v in limits.items()},
+        "joint_names": dict(names),
+        # Whom the gains were tuned for (result.json's block); absent in an older result.
+        **({"subject": subject} if subject else {}),
+        **({"predicted_from": result["predicted_from"]} if "predicted_from" in result else {}),
     }
     return {
         "controller_manager": {
-            "ros__parameters": {"update_rate": round(1.0 / control["control_period_s"])}
+            "ros__parameters": {
+                "update_rate": round(1.0 / control["control_period_s"]),
+                "pid_controller": {"type": PID_CONTROLLER_PLUGIN},
+            }
         },
         "pid_controller": {
             "ros__parameters": {
@@ -92,51 +173,81 @@ def ros2_parameters(result: dict) -> dict:
                 "gains": pid,
             }
         },
-        "joint_trajectory_controller": {"ros__parameters": {"gains": to_ros2(gain_set)}},
-        "exojax": {
-            "sides": gain_set.sides,
-            "control_period_s": control["control_period_s"],
-            "derivative_filter_tau_s": control["derivative_tau_s"],
-            "antiwindup": control["antiwindup"],
-            "torque_limit_nm": dict(limits),
-            "joint_names": dict(names),
-            # Whom the gains were tuned for (result.json's block); absent in an older result.
-            **({"subject": dict(result["subject"])} if "subject" in result else {}),
+        "joint_trajectory_controller": {
+            "ros__parameters": {"gains": {names[r]: dict(g) for r, g in by_role.items()}}
         },
+        EXOJAX_NODE: {"ros__parameters": own},
     }
 
 
-def gains_yaml(result: dict) -> str:
-    """gains.yaml's text: the header that documents it, then `ros2_parameters`."""
-    import yaml  # noqa: PLC0415
+def warnings_of(result: dict) -> list[str]:
+    """The lines gains.yaml's header warns with: the law pid_controller cannot run, the
+    stability-margin floor missed."""
+    return [w for w in (law_warning(result), margin_warning(result)) if w]
 
+
+def gains_yaml(result: dict, origin: str | None = None) -> str:
+    """gains.yaml's text: the header that documents it (and warns), then `ros2_parameters`.
+
+    Args:
+        origin: how the gains came to be, for the header's first line; None: the tune's
+            method, iterations, particles, seed and sides from `result`.
+    """
+    if origin is None:
+        origin = (
+            "tuned by exojax ({method}, {iterations} iterations x {particles} particles, seed "
+            "{seed}, sides {sides})"
+        ).format(sides=result.get("sides", "shared"), **{k: result[k] for k in _HEADER_KEYS})
+    warnings = "".join(f"# WARNING: {w}\n" for w in warnings_of(result))
     header = GAINS_YAML_HEADER.format(
-        sides=result.get("sides", "shared"), **{k: result[k] for k in _HEADER_KEYS}
+        origin=origin, warnings=warnings, release=PID_CONTROLLER_RELEASE, node=EXOJAX_NODE
     )
-    return header + yaml.safe_dump(ros2_parameters(result), sort_keys=False)
+    return header + _dump(ros2_parameters(result))
+
+
+def _dump(content: dict) -> str:
+    """YAML as safe_dump writes it, without anchors and aliases (rcl's parser refuses one)."""
+    import yaml  # noqa: PLC0415  (only a written gains.yaml pays for it)
+
+    class Dumper(yaml.SafeDumper):
+        def ignore_aliases(self, data) -> bool:
+            return True
+
+    return yaml.dump(content, Dumper=Dumper, sort_keys=False)
 
 
 _HEADER_KEYS = ("method", "iterations", "particles", "seed")
 
 
-def _check_joint_names(names) -> None:
-    """gains.yaml's `exojax.joint_names` (absent, or role -> the robot's joint name), checked
-    before the gains are looked up by its names (a list would be no dictionary key)."""
+def exojax_keys(raw) -> tuple[dict | None, str]:
+    """gains.yaml's exojax keys and where they are: the `exojax_tuning` node's parameters, or
+    the top-level `exojax:` block earlier versions wrote; (None, where) where neither."""
+    if isinstance(raw, dict):
+        node = raw.get(EXOJAX_NODE)
+        if isinstance(node, dict) and isinstance(node.get("ros__parameters"), dict):
+            return node["ros__parameters"], f"{EXOJAX_NODE}.ros__parameters"
+        if isinstance(raw.get("exojax"), dict):
+            return raw["exojax"], "exojax"
+    return None, f"{EXOJAX_NODE}.ros__parameters"
+
+
+def _check_joint_names(names, where: str) -> None:
+    """gains.yaml's `joint_names` (absent, or role -> the robot's joint name), checked before
+    the gains are looked up by its names (a list would be no dictionary key)."""
     if names is None:
         return
     if not isinstance(names, dict):
-        raise GainsError(f"exojax.joint_names must map each joint to its name, got {names!r}")
+        raise GainsError(f"{where}.joint_names must map each joint to its name, got {names!r}")
     for role, name in names.items():
         if not isinstance(role, str) or not isinstance(name, str):
             raise GainsError(
-                f"exojax.joint_names must map names to names (strings), got {role!r}: {name!r}"
+                f"{where}.joint_names must map names to names (strings), got {role!r}: {name!r}"
             )
 
 
-def from_yaml(raw) -> gainset.GainSet:
-    """A gain set from gains.yaml's content: the `pid_controller` block, else the older
-    `joint_trajectory_controller` one; six joints, collapsed to a shared set where the file's
-    `exojax.sides` says "shared" (or, in the older form, where both sides are equal)."""
+def _controller_gains(raw) -> tuple[str, dict | None, dict | None]:
+    """(controller, its gains keyed by role, the names) of gains.yaml's content: the
+    `pid_controller` block, else the older `joint_trajectory_controller` one."""
     if not isinstance(raw, dict):
         raise GainsError("gains.yaml must hold a pid_controller block")
     for controller in ("pid_controller", "joint_trajectory_controller"):
@@ -147,18 +258,62 @@ def from_yaml(raw) -> gainset.GainSet:
         raise GainsError("gains.yaml must hold a pid_controller block")
     params = block.get("ros__parameters")
     gains = params.get("gains") if isinstance(params, dict) else None
-    info = raw.get("exojax")
-    names = info.get("joint_names") if isinstance(info, dict) else None
-    _check_joint_names(names)
-    if controller == "pid_controller" and names and isinstance(gains, dict):
-        # pid_controller's gains are keyed by the robot's joint names: back to exojax's roles.
+    info, where = exojax_keys(raw)
+    names = info.get("joint_names") if info is not None else None
+    _check_joint_names(names, where)
+    if names and isinstance(gains, dict) and not any(role in gains for role in JOINT_NAMES):
+        # Gains keyed by the robot's joint names: back to exojax's roles.
         gains = {role: gains.get(name) for role, name in names.items()}
+    return controller, gains, names
+
+
+def from_yaml(raw) -> gainset.GainSet:
+    """A gain set from gains.yaml's content: the `pid_controller` block, else the older
+    `joint_trajectory_controller` one; six joints, collapsed to a shared set where the file's
+    `sides` says "shared" (or, in the older form, where both sides are equal)."""
+    controller, gains, _ = _controller_gains(raw)
     where = f"{controller}.ros__parameters.gains"
     if not isinstance(gains, dict) or not any(name in gains for name in JOINT_NAMES):
         raise GainsError(f"gains.yaml has no {where} per joint ({', '.join(JOINT_NAMES)})")
     gain_set = gainset.from_table(gains, ROS2_GAIN_NAMES, where)
-    sides = info.get("sides") if isinstance(info, dict) else None
+    info, _ = exojax_keys(raw)
+    sides = info.get("sides") if info is not None else None
     if sides == "separate":
         return gain_set
     left, right = gain_set.values[:3], gain_set.values[3:]
     return gain_set.as_groups(3) if sides == "shared" or np.array_equal(left, right) else gain_set
+
+
+# pid_controller's keys per joint that set how the law runs, beside p, i, d (the definition's
+# defaults where a file leaves them out).
+LOOP_KEYS = ("u_clamp_max", "u_clamp_min", "i_clamp_max", "i_clamp_min", "antiwindup_strategy")
+
+
+def robot_settings(raw) -> dict:
+    """What of gains.yaml sets how the controller runs, beyond the gains, as the file says it.
+
+    Returns:
+        {"update_rate": Hz or None, "joints": {role: {key: value}} of `LOOP_KEYS` and
+        "feedforward_gain" the pid_controller block holds, "derivative_filter_tau_s" and
+        "law" (exojax's keys; None where absent), "names": role -> the joint's name in the file}.
+        An older file (joint_trajectory_controller only) gives no joint keys.
+    """
+    controller, gains, names = _controller_gains(raw)
+    joints = {}
+    if controller == "pid_controller" and isinstance(gains, dict):
+        keys = (*LOOP_KEYS, "feedforward_gain")
+        for role, entry in gains.items():
+            if isinstance(entry, dict):
+                joints[role] = {k: entry[k] for k in keys if k in entry}
+    manager = raw.get("controller_manager")
+    params = manager.get("ros__parameters") if isinstance(manager, dict) else None
+    rate = params.get("update_rate") if isinstance(params, dict) else None
+    info, _ = exojax_keys(raw)
+    info = info or {}
+    return {
+        "update_rate": rate,
+        "joints": joints,
+        "derivative_filter_tau_s": info.get("derivative_filter_tau_s"),
+        "law": info.get("law"),
+        "names": dict(names or {role: role for role in JOINT_NAMES}),
+    }

@@ -11,6 +11,7 @@ import dataclasses
 import json
 import math
 import pathlib
+import sys
 
 from exojax.core import gainset
 from exojax.core.gainset import GainsError
@@ -80,9 +81,9 @@ def made_for(raw) -> dict:
         if isinstance(recorded, dict) and "model" not in recorded:
             return _predicted(recorded, "gains_subject")
         return _block(recorded, "gains_subject")
-    info = raw.get("exojax")
-    if isinstance(info, dict) and "subject" in info:  # gains.yaml
-        return _block(info["subject"], "exojax.subject")
+    info, where = export.exojax_keys(raw)
+    if info is not None and "subject" in info:  # gains.yaml
+        return _block(info["subject"], f"{where}.subject")
     subject = raw.get("subject")
     if isinstance(subject, dict) and "model" in subject:  # result.json
         return _block(subject, "subject")
@@ -341,15 +342,40 @@ def _is_yaml(path: pathlib.Path) -> bool:
     return path.suffix in (".yaml", ".yml")
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobotGainSet(gainset.GainSet):
+    """A gain set read from a robot file (gains.yaml), with what the file says of the controller
+    beyond the gains (`export.robot_settings`): `exojax.evaluation` simulates it or refuses."""
+
+    robot: dict | None = None
+    source: str = ""  # the file, for messages
+
+
 def load(path: str | pathlib.Path) -> gainset.GainSet:
-    """The gain set of a file: JSON (result.json, `{"gains": ...}`) or gains.yaml (.yaml, .yml)."""
+    """The gain set of a file: JSON (result.json, `{"gains": ...}`) or gains.yaml (.yaml, .yml);
+    a gains.yaml's is a `RobotGainSet`, carrying the file's controller settings."""
     path = pathlib.Path(path)
     raw = _content(path)
-    parse = export.from_yaml if _is_yaml(path) else gainset.from_json
     try:
-        return parse(raw)
+        if not _is_yaml(path):
+            return gainset.from_json(raw)
+        gain_set = export.from_yaml(raw)
+        return RobotGainSet(gain_set.values, export.robot_settings(raw), str(path))
     except GainsError as err:  # the content's error, told with the file it is in
         raise GainsError(f"{path}: {err}") from None
+
+
+def write_robot_file(path: str | pathlib.Path, result: dict, origin: str | None = None) -> list:
+    """gains.yaml (`export.gains_yaml`) at `path`; the line for stderr (`warn`) where
+    pid_controller cannot run the law the gains were tuned with (its header says so too)."""
+    pathlib.Path(path).write_text(export.gains_yaml(result, origin))
+    return [w for w in (export.law_warning(result),) if w]
+
+
+def warn(path, warnings: list, file=None) -> None:
+    """One stderr line per warning of a written gains.yaml."""
+    for line in warnings:
+        print(f"exojax: warning: {path}: {line}", file=file or sys.stderr)
 
 
 def load_made_for(path: str | pathlib.Path) -> dict:

@@ -15,7 +15,7 @@ import pathlib
 
 from exojax import config as cfg
 from exojax.engines.choice import Choice
-from exojax.runs import export, jsonio, lifecycle
+from exojax.runs import gains_files, jsonio, lifecycle
 from exojax.runs.lifecycle import (
     RunError as RunError,  # the refusals' type, where callers look for it
 )
@@ -158,7 +158,7 @@ def write(out: pathlib.Path, result: dict, history: dict) -> None:
     """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
     jsonio.write_json(out / "history.json", history)
     jsonio.write_json(out / "result.json", result)
-    (out / "gains.yaml").write_text(export.gains_yaml(result))
+    gains_files.warn(out / "gains.yaml", gains_files.write_robot_file(out / "gains.yaml", result))
     from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 
     plots.convergence(history, out / "convergence.png")
