@@ -6,6 +6,7 @@ import shutil
 
 import numpy as np
 import pytest
+import yaml
 
 from exojax import cli, zn
 from exojax import config as cfg
@@ -15,7 +16,7 @@ from exojax.cohort import pipeline as cohort
 from exojax.cohort import schedule as cohort_schedule
 from exojax.core import gainset
 from exojax.core.joints import JOINT_KINDS
-from exojax.runs import gains_files
+from exojax.runs import export, gains_files
 
 PATIENTS = "id,height,mass,period\na,1.62,58,1.8\nb,1.75,72,2.0\nc,1.86,90,2.2\n"
 HELD = {"d": "id,height,mass\nd,1.70,66\n", "e": "id,height,mass,period\ne,1.80,95,2.4\n"}
@@ -337,6 +338,31 @@ def test_predict_writes_a_gains_file_evaluate_reads(first, tmp_path, capsys):
     argv = ["evaluate", "--gains", str(gains_file), "--config", config, "--out", str(evaluated)]
     assert cli.main([*argv, "--height", "1.7", "--mass", "66"]) in (0, 1)
     assert json.loads((evaluated / "metrics.json").read_text())["subject"]["mass"] == 66
+
+
+def test_predict_and_the_robust_set_write_the_robot_file(first, tmp_path, capsys):
+    """`cohort predict --out *.yaml` writes the robot's gains.yaml (in the cohort's controller,
+    for the patient), which `evaluate` reads; the robust set has its robot file too."""
+    out, result = first
+    gains_file = tmp_path / "gains.yaml"
+    argv = ["cohort", "predict", "--schedule", str(out / "schedule.json"), "--height", "1.7"]
+    assert cli.main([*argv, "--mass", "66", "--out", str(gains_file)]) == 0
+    capsys.readouterr()
+    raw = yaml.safe_load(gains_file.read_text())
+    assert "pid_controller" in raw and "exojax" not in raw
+    schedule = json.loads((out / "schedule.json").read_text())
+    predicted = cohort_schedule.predict(schedule, 1.7, 66)
+    np.testing.assert_allclose(gains_files.load(gains_file).values, predicted)
+    assert gains_files.load_made_for(gains_file)["mass"] == 66
+    evaluated = tmp_path / "eval"
+    config = str(out / "config.json")
+    argv = ["evaluate", "--gains", str(gains_file), "--config", config, "--out", str(evaluated)]
+    assert cli.main(argv) in (0, 1), capsys.readouterr().err
+    assert json.loads((evaluated / "metrics.json").read_text())["subject"]["mass"] == 66
+    robust = out / "robust" / "gains.yaml"
+    assert gains_files.load(robust) == gainset.from_table(result["robust"]["gains"])
+    own = yaml.safe_load(robust.read_text())[export.EXOJAX_NODE]["ros__parameters"]
+    assert own["subject"]["patients"] == ["a", "b", "c"] and "height" not in own["subject"]
 
 
 def test_clopper_pearson_known_answers():
