@@ -80,7 +80,9 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
     report["margin_flags"] = margins.flags(report["margins"])
     if lowered:
         # The torque limits the gains file's u_clamp lowered the model's to, N m by joint.
-        report["torque_limit_nm"] = dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit)))
+        report["torque_limit_nm"] = dict(
+            zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)
+        )
     report["backend"] = backend
     report["steps"] = int(task.steps)
     report["dt"] = task.dt

@@ -173,7 +173,8 @@ def test_gains_yaml_is_a_parameter_file_the_robot_loads(names):
         assert entry["u_clamp_max"] == limits[role] == -entry["u_clamp_min"]
         assert entry["i_clamp_max"] == np.inf and entry["i_clamp_min"] == -np.inf
     # The former block binds to the robot's joints too, not to exojax's roles.
-    assert set(raw["joint_trajectory_controller"]["ros__parameters"]["gains"]) == set(robot.values())
+    former = raw["joint_trajectory_controller"]["ros__parameters"]["gains"]
+    assert set(former) == set(robot.values())
     own = raw[export.EXOJAX_NODE]["ros__parameters"]
     assert own["joint_names"] == robot and own["law"] == "exojax"
     assert export.from_yaml(raw) == gainset.from_table(GAINS)

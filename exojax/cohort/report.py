@@ -1,6 +1,6 @@
 """A cohort run's outputs: cohort.json, schedule.json, report.md, patients/<id>/gains.yaml,
-robust/gains.yaml (the robust set's robot file) and the figures (gains against height and mass with the schedule drawn through them; the held-out
-ITAE ratio per method)."""
+robust/gains.yaml (the robust set's robot file) and the figures (gains against height and mass
+with the schedule drawn through them; the held-out ITAE ratio per method)."""
 
 from __future__ import annotations
 
