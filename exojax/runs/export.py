@@ -93,6 +93,11 @@ def law_warning(result: dict) -> str | None:
     return None
 
 
+def warning_line(path, warning: str) -> str:
+    """The stderr line that tells a written gains file's warning."""
+    return f"exojax: warning: {path}: {warning}"
+
+
 def margin_warning(result: dict) -> str | None:
     """One line where result.json says the set misses its stability-margin floor, else None."""
     check = result.get("margin_check") or result.get("margin_floor")

@@ -375,7 +375,7 @@ def write_robot_file(path: str | pathlib.Path, result: dict, origin: str | None 
 def warn(path, warnings: list, file=None) -> None:
     """One stderr line per warning of a written gains.yaml."""
     for line in warnings:
-        print(f"exojax: warning: {path}: {line}", file=file or sys.stderr)
+        print(export.warning_line(path, line), file=file or sys.stderr)
 
 
 def load_made_for(path: str | pathlib.Path) -> dict:

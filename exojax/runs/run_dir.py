@@ -12,10 +12,11 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
+import sys
 
 from exojax import config as cfg
 from exojax.engines.choice import Choice
-from exojax.runs import gains_files, jsonio, lifecycle
+from exojax.runs import export, jsonio, lifecycle
 from exojax.runs.lifecycle import (
     RunError as RunError,  # the refusals' type, where callers look for it
 )
@@ -158,7 +159,10 @@ def write(out: pathlib.Path, result: dict, history: dict) -> None:
     """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
     jsonio.write_json(out / "history.json", history)
     jsonio.write_json(out / "result.json", result)
-    gains_files.warn(out / "gains.yaml", gains_files.write_robot_file(out / "gains.yaml", result))
+    (out / "gains.yaml").write_text(export.gains_yaml(result))
+    warning = export.law_warning(result)  # pid_controller cannot run the law: one line
+    if warning:
+        print(export.warning_line(out / "gains.yaml", warning), file=sys.stderr)
     from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 
     plots.convergence(history, out / "convergence.png")
