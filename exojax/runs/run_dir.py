@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
+import sys
 
 from exojax import config as cfg
 from exojax.engines.choice import Choice
@@ -159,6 +160,9 @@ def write(out: pathlib.Path, result: dict, history: dict) -> None:
     jsonio.write_json(out / "history.json", history)
     jsonio.write_json(out / "result.json", result)
     (out / "gains.yaml").write_text(export.gains_yaml(result))
+    warning = export.law_warning(result)  # pid_controller cannot run the law: one line
+    if warning:
+        print(export.warning_line(out / "gains.yaml", warning), file=sys.stderr)
     from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 
     plots.convergence(history, out / "convergence.png")
