@@ -58,6 +58,7 @@ FILES = (
     "schedule.json",
     "report.md",
     "patients",
+    "robust",  # the robust set's gains.yaml
     "gains_vs_subject.png",
     "heldout_ratio.png",
 )
