@@ -13,7 +13,7 @@ import sys
 from exojax import config as cfg
 from exojax.cohort import cli as cohort_cli
 from exojax.optim import swarm
-from exojax.runs import lifecycle
+from exojax.runs import command
 from exojax.runs.args import (
     OneLineParser,
     UsageError,
@@ -257,7 +257,7 @@ def _main(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run one command; its exit status (2 for bad input, 130 when interrupted)."""
-    return lifecycle.run_command(
+    return command.run_command(
         _main,
         argv,
         command="exojax",

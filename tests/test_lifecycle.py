@@ -14,7 +14,7 @@ import pytest
 
 from exojax import config
 from exojax.experiments import compare
-from exojax.runs import lifecycle, run_dir
+from exojax.runs import command, lifecycle, run_dir
 from exojax.runs.args import OneLineParser, UsageError
 
 FILES = ("result.json", "checkpoints")
@@ -151,7 +151,7 @@ def _failing(err: BaseException):
 )
 def test_user_errors_are_one_line_and_exit_2(capsys, err, line):
     """Every kind of bad input is one line on stderr naming the command, and exit status 2."""
-    assert lifecycle.run_command(_failing(err), ["--x"], command="exojax cmd") == 2
+    assert command.run_command(_failing(err), ["--x"], command="exojax cmd") == 2
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(line), captured.err
@@ -170,34 +170,34 @@ def test_parser_errors_and_a_commands_own_errors_are_one_line(capsys):
         args = p.parse_args(argv)
         raise CohortError(f"a cohort of {args.n} leaves no one to train on")
 
-    assert lifecycle.run_command(main, ["--n", "x"], command="exojax") == 2
+    assert command.run_command(main, ["--n", "x"], command="exojax") == 2
     assert "exojax cohort: error: argument --n: invalid int value" in capsys.readouterr().err
     with pytest.raises(CohortError):
-        lifecycle.run_command(main, ["--n", "1"], command="exojax")
-    assert lifecycle.run_command(main, ["--n", "1"], command="exojax", errors=(CohortError,)) == 2
+        command.run_command(main, ["--n", "1"], command="exojax")
+    assert command.run_command(main, ["--n", "1"], command="exojax", errors=(CohortError,)) == 2
     assert capsys.readouterr().err == "exojax: error: a cohort of 1 leaves no one to train on\n"
 
 
 def test_a_bug_keeps_its_traceback_and_the_status_passes_through():
     """What is not bad input propagates; a command's own status comes back unchanged."""
     with pytest.raises(ZeroDivisionError):
-        lifecycle.run_command(_failing(ZeroDivisionError()), ["--x"], command="exojax cmd")
-    assert lifecycle.run_command(lambda argv: 1, None, command="exojax cmd") == 1
+        command.run_command(_failing(ZeroDivisionError()), ["--x"], command="exojax cmd")
+    assert command.run_command(lambda argv: 1, None, command="exojax cmd") == 1
 
 
 def test_interrupt_is_one_line_and_130_where_a_hint_is_given(capsys):
     """Ctrl-C is `<command>: interrupted (<hint>)` and status 130; without a hint it propagates."""
     stop = _failing(KeyboardInterrupt())
-    assert lifecycle.run_command(stop, ["--x"], command="exojax", interrupted="resume it") == 130
+    assert command.run_command(stop, ["--x"], command="exojax", interrupted="resume it") == 130
     assert capsys.readouterr().err == "exojax: interrupted (resume it)\n"
     with pytest.raises(KeyboardInterrupt):
-        lifecycle.run_command(stop, ["--x"], command="exojax")
+        command.run_command(stop, ["--x"], command="exojax")
 
 
 def test_every_user_error_named_exists():
     """Each (module, class) of USER_ERRORS names a real exception class: a rename cannot
     silently turn bad input back into a traceback."""
-    for module, name in lifecycle.USER_ERRORS:
+    for module, name in command.USER_ERRORS:
         cls = getattr(importlib.import_module(module), name)
         assert issubclass(cls, Exception), (module, name)
 
@@ -205,14 +205,14 @@ def test_every_user_error_named_exists():
 def test_user_errors_import_nothing():
     """Asking for the user errors imports no module (a bad MUJOCO_GL fails MuJoCo's import)."""
     code = (
-        "import sys; from exojax.runs import lifecycle; lifecycle.user_errors(); "
+        "import sys; from exojax.runs import command; command.user_errors(); "
         "print(sorted(m for m in sys.modules if m.startswith('exojax')), 'mujoco' in sys.modules)"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     loaded = "['exojax', 'exojax.core', 'exojax.core.joints', 'exojax.runs', 'exojax.runs.args', "
-    loaded += "'exojax.runs.jsonio', 'exojax.runs.lifecycle', 'exojax.runs.lock'] False"
+    loaded += "'exojax.runs.command', 'exojax.runs.lock'] False"
     assert out.strip() == loaded
 
 

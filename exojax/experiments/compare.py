@@ -58,7 +58,7 @@ from exojax.experiments.report import (
     stats,
     summarize,
 )
-from exojax.runs import lifecycle
+from exojax.runs import command, lifecycle
 from exojax.runs.args import OneLineParser, positive_int
 
 # What a comparison writes, and so what --force removes (the figures are rewritten every time).
@@ -376,7 +376,7 @@ def _main(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the comparison; its exit status (2 for bad input, 130 when interrupted)."""
-    return lifecycle.run_command(
+    return command.run_command(
         _main, argv, command="exojax compare", interrupted="continue with --resume"
     )
 

@@ -34,7 +34,7 @@ import sys
 import time
 
 from exojax.experiments import methods_report as mr
-from exojax.runs import jsonio, lifecycle
+from exojax.runs import command, jsonio, lifecycle
 from exojax.runs.args import OneLineParser, int_at_least, positive_int
 
 EXPERIMENTS = pathlib.Path(__file__).resolve().parents[2] / "experiments"
@@ -338,7 +338,7 @@ def _main(argv: list[str] | None, stop_after: int | None = None) -> int:
 def main(argv: list[str] | None = None, stop_after: int | None = None) -> int:
     """Run the study; its exit status (2 for bad input, 130 when interrupted). `stop_after`
     ends a problem's batch (as if killed) after that many iterations: for tests."""
-    return lifecycle.run_command(
+    return command.run_command(
         lambda a: _main(a, stop_after),
         argv,
         command="exojax methods",

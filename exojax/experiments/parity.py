@@ -22,7 +22,7 @@ from exojax.engines import choice as engine_choice
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.experiments.bench.measure import particle_gains
 from exojax.experiments.bench.options import impl_argument, option_argument, set_options
-from exojax.runs import lifecycle
+from exojax.runs import command
 from exojax.runs.args import OneLineParser, check_output_file, int_at_least, positive_int
 
 
@@ -69,7 +69,7 @@ def _main(argv) -> int:
 
 
 def main(argv=None) -> int:
-    return lifecycle.run_command(_main, argv, command="exojax parity")
+    return command.run_command(_main, argv, command="exojax parity")
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ import sys
 
 import numpy as np
 
-from exojax.runs import lifecycle
+from exojax.runs import command
 
 DEFAULT_GL = "egl"
 GL_HINT = (
@@ -258,7 +258,7 @@ def _main(argv: list[str] | None) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Render, or probe; bad input or no usable GL is one line (which `run_child` reads back)
     and exit status 2."""
-    return lifecycle.run_command(_main, argv, command="exojax render")
+    return command.run_command(_main, argv, command="exojax render")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import sys
 from exojax import config as cfg
 from exojax.engines import choice as engine_choice
 from exojax.experiments.bench.options import impl_argument
-from exojax.runs import lifecycle
+from exojax.runs import command
 from exojax.runs.args import OneLineParser, check_output_file, positive_int
 
 # Instructions that only rename or bundle buffers: no kernel runs for them.
@@ -194,7 +194,7 @@ def _main(argv) -> int:
 
 
 def main(argv=None) -> int:
-    return lifecycle.run_command(_main, argv, command="exojax step_cost")
+    return command.run_command(_main, argv, command="exojax step_cost")
 
 
 if __name__ == "__main__":

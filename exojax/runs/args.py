@@ -1,5 +1,5 @@
 """Command-line pieces shared by every entry point: argparse that fails with one line (a
-`UsageError`, which `exojax.runs.lifecycle.run_command` prints as one line with exit status 2).
+`UsageError`, which `exojax.runs.command.run_command` prints as one line with exit status 2).
 
 Imports nothing heavy, so an entry point can build its parser before MuJoCo is loaded (MuJoCo
 reads MUJOCO_GL once, at import).

@@ -2,13 +2,13 @@
 
 Every command that writes a run directory (`exojax tune`, `exojax cohort`,
 `exojax.experiments.compare`, and any new one) goes through `RunDir`; every entry point ends
-through `run_command`, so that bad input is one line on stderr and exit status 2, never a
-traceback, whatever module raised it.
+through `exojax.runs.command.run_command`, so that bad input is one line on stderr and exit
+status 2, never a traceback, whatever module raised it.
 
 A run directory has one writer: `check` (and `start`, `starting`, for a command that skips
 `check`) takes its lock (`exojax.runs.lock`) before it refuses or removes anything, held until
-the command ends (`run_command`), so a second run into the directory meanwhile is refused in one
-line naming the holder, touching nothing.
+the command ends (`command.run_command`), so a second run into the directory meanwhile is
+refused in one line naming the holder, touching nothing.
 
 Every run records its kind first, in DIR/.exojax-run.json (kind, the files it writes, exojax's
 version); `check` refuses a directory holding a run of another kind, told by that manifest or,
@@ -16,7 +16,7 @@ for a run from before it, by its files (`kind_on_disk`).
 
 A new command, start to end::
 
-    from exojax import lifecycle
+    from exojax.runs import command, lifecycle
     from exojax.args import OneLineParser
 
     FILES = ("config.json", "zn.json", "cohort.json", "report.md", "checkpoints")
@@ -37,15 +37,9 @@ A new command, start to end::
         return 0
 
     def main(argv=None) -> int:
-        return lifecycle.run_command(
+        return command.run_command(
             _main, argv, command="exojax cohort", interrupted="continue with --resume"
         )
-
-`run_command` maps every user error (`user_errors()`: bad flags, config, gains, gait file, model,
-run directory, Z-N, scenarios; plus the `errors` a command adds) and an OSError (a folder that
-cannot be made, a file in the way) to `<command>: error: <message>` and exit status 2, and
-Ctrl-C to `<command>: interrupted (<hint>)` and 130. Anything else is a bug and keeps its
-traceback.
 """
 
 from __future__ import annotations
@@ -56,29 +50,10 @@ import json
 import pathlib
 import shutil
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 
 from exojax.runs import jsonio, lock
-from exojax.runs.args import UsageError
-
-EXIT_USAGE = 2
-EXIT_INTERRUPTED = 130
-
-# The exceptions that mean bad input, by module and name rather than imported: an error whose
-# module was never imported cannot have been raised, and importing one here could itself fail
-# (MuJoCo reads MUJOCO_GL once, at import, and refuses a bad value with a RuntimeError).
-USER_ERRORS = (
-    ("exojax.runs.args", "UsageError"),
-    ("exojax.config", "ConfigError"),
-    ("exojax.core.gainset", "GainsError"),
-    ("exojax.body.gait_file", "GaitError"),
-    ("exojax.body.model", "ModelError"),
-    ("exojax.runs.lifecycle", "RunError"),
-    ("exojax.zn", "ZNError"),
-    ("exojax.engines.scenarios", "ScenarioError"),
-    ("exojax.experiments.render", "RenderError"),
-)
-
+from exojax.runs.command import user_errors
 
 # The hidden folder, inside a run directory, where a new run keeps the files of the run it
 # replaces until its first stage has succeeded (`RunDir.starting`).
@@ -410,60 +385,3 @@ def _remove(path: pathlib.Path) -> None:
         shutil.rmtree(path)
     elif path.exists():
         path.unlink()
-
-
-def user_errors(extra: Sequence[type[Exception]] = ()) -> tuple[type[Exception], ...]:
-    """The exception classes that mean bad input (those of `USER_ERRORS` already imported, and
-    `extra`): reported in one line with exit status 2, no traceback."""
-    known = tuple(
-        getattr(sys.modules[module], name) for module, name in USER_ERRORS if module in sys.modules
-    )
-    return (*known, *extra)
-
-
-def error_line(command: str, err: BaseException) -> str:
-    """`<command>: error: <message>`; a usage error whose message names its own command
-    (`exojax tune: --config is required`) reads `exojax tune: error: --config is required`."""
-    if isinstance(err, OSError):
-        return f"{command}: error: {err.strerror or err}: {err.filename or ''}".rstrip(": ")
-    text = str(err)
-    named, _, rest = text.partition(": ")
-    if isinstance(err, UsageError) and named.startswith("exojax ") and rest:
-        return f"{named}: error: {rest}"
-    return f"{command}: error: {text}"
-
-
-def run_command(
-    main: Callable[[list[str] | None], int],
-    argv: list[str] | None,
-    *,
-    command: str,
-    interrupted: str | None = None,
-    errors: Sequence[type[Exception]] = (),
-) -> int:
-    """`main(argv)`'s exit status, with bad input as one line on stderr and status 2.
-
-    Args:
-        main: the command itself: parses `argv` and runs; returns its exit status.
-        argv: the arguments (None: sys.argv[1:], as argparse takes it).
-        command: the name the error line starts with ("exojax", "exojax compare").
-        interrupted: the hint printed on Ctrl-C (`<command>: interrupted (<hint>)`, status 130);
-            None lets the KeyboardInterrupt through.
-        errors: the command's own exception classes for bad input, beyond `user_errors()`.
-
-    Returns:
-        `main`'s status, 2 for bad input (and for an OSError), 130 when interrupted.
-    """
-    try:
-        with lock.ownership():  # the run directories the command locks, released as it ends
-            return main(argv)
-    except Exception as err:
-        if not isinstance(err, (*user_errors(errors), OSError)):
-            raise
-        print(error_line(command, err), file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        if interrupted is None:
-            raise
-        print(f"{command}: interrupted ({interrupted})", file=sys.stderr)
-        return EXIT_INTERRUPTED

@@ -48,7 +48,7 @@ from exojax.experiments.bench.throughput import (
     bench_mujoco,
 )
 from exojax.experiments.bench.tune import PAPER, bench_tune
-from exojax.runs import lifecycle
+from exojax.runs import command
 from exojax.runs.args import OneLineParser, UsageError, int_at_least, positive_int
 
 
@@ -152,7 +152,7 @@ def parser() -> OneLineParser:
 
 
 def main(argv=None) -> int:
-    return lifecycle.run_command(_main, argv, command="exojax bench")
+    return command.run_command(_main, argv, command="exojax bench")
 
 
 def _main(argv) -> int:
