@@ -24,7 +24,7 @@ import numpy as np
 
 from exojax.body import addresses, gait_file, model, trajectory
 from exojax.core import loop as control_loop
-from exojax.core import metrics
+from exojax.core import metrics, pid
 
 OBJECTIVES = ("itae", "itae+effort")
 EFFORT_WEIGHT = 0.1  # rad s^2 per s of effort, see ControlConfig (README: its scale)
@@ -44,6 +44,24 @@ class ControlConfig:
     # 0 switches a floor off; 6 dB and 30 deg are the usual design floors (exojax.margins).
     min_gain_margin_db: float = 0.0
     min_phase_margin_deg: float = 0.0
+    # The law a controller update runs (exojax.core.pid): "exojax", the derivative through the
+    # first-order filter of derivative_tau (the paper's); "ros2", control_toolbox's Pid as
+    # ros2_controllers' pid_controller runs it: the raw difference of the error over the period,
+    # i_term += Ki e dt after the command, i_clamp_*, u_clamp_* and antiwindup_strategy.
+    law: str = "exojax"
+    # "ros2": "none", "conditional_integration" or "back_calculation"
+    antiwindup_strategy: str = "none"
+    tracking_time_constant: float = 0.0  # s, back_calculation's; 0: sqrt(Kd/Ki), Kp/Ki if Kd = 0
+    i_clamp_min: float = 0.0  # N m, i_term's lower bound (0 or less); 0: none (-inf)
+    i_clamp_max: float = 0.0  # N m, i_term's upper bound (0 or more); 0: none (+inf)
+    u_clamp_min: float = 0.0  # N m, the command's lower bound; 0: minus the torque limit
+    u_clamp_max: float = 0.0  # N m, the command's upper bound; 0: the actuator's torque limit
+    error_deadband: float = pid.EPSILON  # rad, |e| within it holds i_term (control_toolbox's)
+
+    @property
+    def pid_law(self) -> pid.Law:
+        """The law and its parameters as the loops read them."""
+        return pid.law_of(self)
 
     @property
     def weight_of_effort(self) -> float:

@@ -29,7 +29,7 @@ from exojax.config.schema import (
     ConfigError,
     subject_is_default,
 )
-from exojax.core import gainset, risk
+from exojax.core import gainset, pid, risk
 from exojax.core import loop as control_loop
 from exojax.optim import search_space, swarm
 
@@ -336,6 +336,29 @@ def validate(config: Config) -> Config:
             f"control.objective must be one of {', '.join(map(repr, task.OBJECTIVES))}",
         ),
         (config.control.effort_weight >= 0, "control.effort_weight must not be negative"),
+        (
+            config.control.law in pid.LAWS,
+            f"control.law must be one of {', '.join(map(repr, pid.LAWS))}",
+        ),
+        (
+            config.control.antiwindup_strategy in pid.ANTIWINDUP,
+            f"control.antiwindup_strategy must be one of {', '.join(map(repr, pid.ANTIWINDUP))}",
+        ),
+        (
+            config.control.tracking_time_constant >= 0,
+            "control.tracking_time_constant must be 0 (control_toolbox's default) or positive",
+        ),
+        (config.control.i_clamp_min <= 0, "control.i_clamp_min must be 0 (none) or negative"),
+        (config.control.i_clamp_max >= 0, "control.i_clamp_max must be 0 (none) or positive"),
+        (
+            config.control.u_clamp_min <= 0,
+            "control.u_clamp_min must be 0 (minus the torque limit) or negative",
+        ),
+        (
+            config.control.u_clamp_max >= 0,
+            "control.u_clamp_max must be 0 (the torque limit) or positive",
+        ),
+        (config.control.error_deadband >= 0, "control.error_deadband must not be negative"),
         *(
             # inf and NaN are refused by _finite_checks, first.
             (getattr(config.control, key) >= 0, f"control.{key} must be 0 (off) or positive")

@@ -85,10 +85,19 @@ def held_plant(loop: linear_loop.LinearLoop, control_every: int) -> linear_loop.
     return linear_loop.LinearLoop(a=a_n, b=b_n, c=loop.c, dt=loop.dt * control_every)
 
 
-def pid_response(gains, z, period: float, derivative_tau: float):
-    """C(z) of `exojax.core.pid.step` at the complex points `z` (...,), for gains (3,) Kp, Ki,
-    Kd."""
+def pid_response(gains, z, period: float, derivative_tau: float, law: str = "exojax"):
+    """C(z) of the law at the complex points `z` (...,), for gains (3,) Kp, Ki, Kd, unsaturated.
+
+    "exojax" (`exojax.core.pid.step`): the integral includes this period's error and the
+    derivative passes a first-order filter, Kp + Ki T z / (z - 1) + Kd (a / T) (z - 1) /
+    (z - (1 - a)), a = T / (tau + T).
+    "ros2" (`exojax.core.pid.ros2_step`, control_toolbox's Pid): the command reads i_term before
+    this period's error is added, and the derivative is the raw difference,
+    Kp + Ki T / (z - 1) + Kd (z - 1) / (T z); `derivative_tau` is not read.
+    """
     kp, ki, kd = gains
+    if law == "ros2":
+        return kp + ki * period / (z - 1) + kd * (z - 1) / (period * z)
     alpha = period / (derivative_tau + period)
     return kp + ki * period * z / (z - 1) + kd * (alpha / period) * (z - 1) / (z - (1 - alpha))
 
@@ -124,30 +133,41 @@ def _plant_evaluator(loop: linear_loop.LinearLoop):
 
 
 def open_loop(
-    loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int, theta
+    loop: linear_loop.LinearLoop,
+    gains,
+    derivative_tau: float,
+    delay: int,
+    theta,
+    law: str = "exojax",
 ) -> np.ndarray:
     """L at the angles `theta` (F,) per control period; `loop` already at the control period."""
-    return _open_loop_evaluator(loop, gains, derivative_tau, delay)(theta)
+    return _open_loop_evaluator(loop, gains, derivative_tau, delay, law)(theta)
 
 
-def _open_loop_evaluator(loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int):
+def _open_loop_evaluator(
+    loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int, law: str = "exojax"
+):
     plant = _plant_evaluator(loop)
 
     def response(theta):
         z = np.exp(1j * np.atleast_1d(np.asarray(theta, dtype=float)))
-        return z**-delay * pid_response(gains, z, loop.dt, derivative_tau) * plant(z)
+        return z**-delay * pid_response(gains, z, loop.dt, derivative_tau, law) * plant(z)
 
     return response
 
 
 def closed_loop(
-    loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int
+    loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int, law: str = "exojax"
 ) -> np.ndarray:
     """The state transition of the loop closed by the PID, at the control period.
 
     The state is the plant's, then the controller's (the error's integral where Ki is not 0,
     the filtered derivative, the previous error), then the `delay` commands not yet applied.
+    Under the "ros2" law the controller's state is i_term (where Ki is not 0) and the previous
+    error (`_ros2_closed_loop`).
     """
+    if law == "ros2":
+        return _ros2_closed_loop(loop, gains, delay)
     kp, ki, kd = (float(g) for g in gains)
     a, b, c, period = loop.a, loop.b[:, :1], loop.c[:1], loop.dt
     n = len(a)
@@ -178,6 +198,37 @@ def closed_loop(
     return m
 
 
+def _ros2_closed_loop(loop: linear_loop.LinearLoop, gains, delay: int) -> np.ndarray:
+    """`closed_loop` under control_toolbox's Pid: u = Kp e + I + Kd (e - e_last) / T, then
+    I += T Ki e and e_last = e (unsaturated; the state: plant, I where Ki is not 0, e_last,
+    the delay line)."""
+    kp, ki, kd = (float(g) for g in gains)
+    a, b, c, period = loop.a, loop.b[:, :1], loop.c[:1], loop.dt
+    n = len(a)
+    with_integral = ki != 0.0
+    ni = int(with_integral)
+    nx = n + ni + 1 + delay
+    i_int, i_err, i_buf = n, n + ni, n + ni + 1
+    error = np.zeros(nx)
+    error[:n] = -c[0]  # e = q_ref - q, the reference held at the pose
+    command = (kp + kd / period) * error
+    if with_integral:
+        command[i_int] += 1.0
+    command[i_err] -= kd / period
+    m = np.zeros((nx, nx))
+    m[:n, :n] = a
+    applied = command if delay == 0 else np.eye(nx)[i_buf + delay - 1]
+    m[:n] += b @ applied[None]
+    if with_integral:
+        m[i_int] = np.eye(nx)[i_int] + period * ki * error
+    m[i_err] = error
+    if delay:
+        m[i_buf] = command
+        for k in range(1, delay):
+            m[i_buf + k, i_buf + k - 1] = 1.0
+    return m
+
+
 def _crossings(f, theta: np.ndarray, values: np.ndarray, where=None) -> list[float]:
     """The angles where the real function `f` changes sign between grid points (only in the
     brackets `where` (F - 1,) allows, if given), refined."""
@@ -194,6 +245,7 @@ def loop_margins(
     derivative_tau: float,
     control_every: int = 1,
     delay: int = 0,
+    law: str = "exojax",
 ) -> LoopMargins:
     """The gain and phase margins of one joint's loop under the PID with `gains` (3,).
 
@@ -203,6 +255,7 @@ def loop_margins(
         derivative_tau: the derivative filter's time constant, s.
         control_every: physics steps per control update, the command held between.
         delay: transport delay, whole control periods.
+        law: the controller's law (`[control] law`): "exojax" or "ros2" (`pid_response`).
 
     Returns:
         LoopMargins; a stable closed loop's gain margin counts only crossings with |L| < 1 (the
@@ -213,7 +266,7 @@ def loop_margins(
     plant = held_plant(loop, control_every)
     gains = np.asarray(gains, dtype=float)
     stable = bool(
-        np.abs(np.linalg.eigvals(closed_loop(plant, gains, derivative_tau, delay))).max() < 1.0
+        np.abs(np.linalg.eigvals(closed_loop(plant, gains, derivative_tau, delay, law))).max() < 1.0
     )
     poles = np.abs(np.angle(np.linalg.eigvals(plant.a)))
     theta = np.unique(
@@ -225,7 +278,7 @@ def loop_margins(
         )
     )
 
-    response = _open_loop_evaluator(plant, gains, derivative_tau, delay)
+    response = _open_loop_evaluator(plant, gains, derivative_tau, delay, law)
     l_grid = response(theta)
     hz = 1.0 / (2 * np.pi * plant.dt)
     # Phase crossovers: L real and negative (the Nyquist frequency, where L is real, included).
@@ -314,9 +367,9 @@ def margins(
     gain_set = gainset.coerce(gains)
     per_joint = gain_set.per_joint()
     loops = linearise_joints(task, gait_poses(task, period, phases), zn_config)
-    tau = task.control.derivative_tau
+    tau, law = task.control.derivative_tau, task.control.law
     found = {
-        (role, phase): loop_margins(loop, per_joint[role], tau, control_every, delay)
+        (role, phase): loop_margins(loop, per_joint[role], tau, control_every, delay, law)
         for role, row in enumerate(loops)
         for phase, loop in zip(phases, row, strict=True)
     }

@@ -10,13 +10,24 @@ Around the law, the loop a robot runs (`exojax.core.loop`): `measure` is what th
 reads (noise, then the nearest count), `actuate` what reaches the motor (the delay line, the
 torque-rate limit, the held command). The native loop (`exojax.core.pid_kernel`) runs the same
 three steps in scalar code, in the same order of operations.
+
+Two laws (`[control] law`, `Law` below): "exojax", the one above (the default, the paper's),
+and "ros2", control_toolbox's `Pid` as ros2_controllers' `pid_controller` runs it (`ros2_step`).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
+
+LAWS = ("exojax", "ros2")
+# control_toolbox's anti-windup strategies, by their parameter's spelling (`antiwindup_strategy`);
+# the index is the code the native loop reads.
+ANTIWINDUP = ("none", "conditional_integration", "back_calculation")
+# control_toolbox's `is_zero` tolerance and `error_deadband` default: double's epsilon.
+EPSILON = float(np.finfo(float).eps)
 
 
 class PIDState(NamedTuple):
@@ -109,3 +120,120 @@ def actuate(state: HoldState, u, delay: int, rate_step: float, xp=np):
     if rate_step > 0:
         target = state.held + xp.clip(target - state.held, -rate_step, rate_step)
     return target, HoldState(held=target, pending=pending)
+
+
+# control_toolbox's Pid, as ros2_controllers' pid_controller runs it.
+#
+# Read from ros-controls/control_toolbox at commit e274281b41eb1c3f4817b2226c4ddbc6863b5d66
+# (2026-05-06, package version 6.3.0): doc/control_toolbox.md, include/control_toolbox/pid.hpp
+# and src/pid.cpp (`Pid::compute_command(error, dt)` and `(error, error_dot, dt)`). The law,
+# written here from those equations, one update of period dt with e = q_ref - y:
+#
+#   d_error   = (e - e_last) / dt;  e_last = e          (e_last = 0 after a reset: the first
+#                                                        update kicks by Kd e / dt)
+#   u_unsat   = Kp e + i_term + Kd d_error              (i_term: the state BEFORE this update)
+#   u         = clamp(u_unsat, u_min, u_max)            (u_clamp_min/max)
+#   unless |e| <= error_deadband (then i_term holds):
+#     none:                    i_term += dt Ki e
+#     conditional_integration: i_term += dt Ki e unless (|u_unsat - u| > eps and e u_unsat > 0)
+#     back_calculation:        i_term += dt (Ki e + (1 / T_t) (u - u_unsat))   (Ki != 0 only;
+#                              T_t = tracking_time_constant, 0 -> sqrt(Kd / Ki) where Kd != 0,
+#                              else Kp / Ki)
+#   i_term    = clamp(i_term, i_min, i_max)             (i_clamp_min/max, every strategy)
+#
+# i_term is Ki-weighted (it carries units of the command), unlike the "exojax" law's integral.
+
+
+class Law(NamedTuple):
+    """Which law a controller update runs, and the "ros2" law's parameters (ControlConfig's)."""
+
+    name: str = "exojax"
+    derivative_tau: float = 0.005  # s, the "exojax" law's derivative filter
+    antiwindup: str = "none"  # "ros2": one of ANTIWINDUP
+    tracking_time_constant: float = 0.0  # s, back_calculation's; 0: control_toolbox's default
+    i_clamp_min: float = -math.inf  # N m, the bounds of i_term
+    i_clamp_max: float = math.inf
+    u_clamp_min: float = 0.0  # N m; 0: minus the actuator's torque limit
+    u_clamp_max: float = 0.0  # N m; 0: the actuator's torque limit
+    error_deadband: float = EPSILON  # rad: |e| within it does not integrate
+
+    @property
+    def antiwindup_code(self) -> int:
+        return ANTIWINDUP.index(self.antiwindup)
+
+
+def law_of(control) -> Law:
+    """The Law a ControlConfig (`[control]`) names."""
+    return Law(
+        name=control.law,
+        derivative_tau=control.derivative_tau,
+        antiwindup=control.antiwindup_strategy,
+        tracking_time_constant=control.tracking_time_constant,
+        # 0 in the config: unbounded, as control_toolbox's +-inf defaults.
+        i_clamp_min=control.i_clamp_min if control.i_clamp_min else -math.inf,
+        i_clamp_max=control.i_clamp_max if control.i_clamp_max else math.inf,
+        u_clamp_min=control.u_clamp_min,
+        u_clamp_max=control.u_clamp_max,
+        error_deadband=control.error_deadband,
+    )
+
+
+def u_bounds(law: Law, limit, xp=np):
+    """(u_min, u_max) (n,) the "ros2" law clamps to: u_clamp_*, the actuator's limit where 0."""
+    lo = -limit if law.u_clamp_min == 0 else xp.full_like(limit, law.u_clamp_min)
+    hi = limit if law.u_clamp_max == 0 else xp.full_like(limit, law.u_clamp_max)
+    return lo, hi
+
+
+def tracking_time_constant(law: Law, gains, xp=np):
+    """back_calculation's T_t (..., n): the law's, or where 0 control_toolbox's default from the
+    gains (sqrt(Kd / Ki) where Kd is not zero, else Kp / Ki; where Ki is zero it is not read)."""
+    kp, ki, kd = gains[..., 0], gains[..., 1], gains[..., 2]
+    if law.tracking_time_constant != 0:
+        return xp.full_like(kp, law.tracking_time_constant)
+    safe_ki = xp.where(xp.abs(ki) <= EPSILON, 1.0, ki)
+    return xp.where(xp.abs(kd) <= EPSILON, kp / safe_ki, xp.sqrt(kd / safe_ki))
+
+
+def init_law(law: Law, error, xp=np) -> PIDState:
+    """The law's state before the first update: `init` for "exojax"; for "ros2" a reset Pid
+    (no i_term, e_last = 0)."""
+    if law.name == "exojax":
+        return init(error, xp)
+    zeros = xp.zeros_like(error)
+    return PIDState(integral=zeros, derivative=zeros, error=zeros)
+
+
+def update(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np):
+    """One controller update of `law`: `step` for "exojax", `ros2_step` for "ros2"."""
+    if law.name == "exojax":
+        return step(state, error, gains, limit, dt, law.derivative_tau, xp)
+    return ros2_step(law, state, error, gains, limit, dt, xp)
+
+
+def ros2_step(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np):
+    """One update of control_toolbox's Pid (the equations above), e = q_ref - y (..., n).
+
+    The state: `integral` is i_term (N m), `derivative` the raw d_error, `error` e_last.
+
+    Returns:
+        (u, state): the clamped command (..., n) and the new state.
+    """
+    kp, ki, kd = gains[..., 0], gains[..., 1], gains[..., 2]
+    d_error = (error - state.error) / dt
+    unsaturated = kp * error + state.integral + kd * d_error
+    u_min, u_max = u_bounds(law, limit, xp)
+    u = xp.clip(unsaturated, u_min, u_max)
+    i_term = state.integral
+    if law.antiwindup == "back_calculation":
+        t_t = tracking_time_constant(law, gains, xp)
+        tracked = i_term + dt * (ki * error + 1 / t_t * (u - unsaturated))
+        i_term = xp.where(xp.abs(ki) <= EPSILON, i_term, tracked)
+    elif law.antiwindup == "conditional_integration":
+        frozen = (xp.abs(unsaturated - u) > EPSILON) & (error * unsaturated > 0)
+        i_term = xp.where(frozen, i_term, i_term + dt * ki * error)
+    else:
+        i_term = i_term + dt * ki * error
+    i_term = xp.where(xp.abs(error) <= law.error_deadband, state.integral, i_term)
+    i_term = xp.clip(i_term, law.i_clamp_min, law.i_clamp_max)
+    return u, PIDState(integral=i_term, derivative=d_error, error=error)

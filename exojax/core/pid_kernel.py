@@ -36,8 +36,12 @@ MARKER_VALUE = 7_355_608.0
 
 # Shared table layout: a header, then (j,) qpos addresses, actuator ids, limits, the reference
 # (R, j), the measurement noise (N, j).
-HEADER = 13  # njoint, nref, dt, alpha, max_error, nqpos, nctrl,
-#              control_every, delay, resolution, rate_step, nnoise, control_dt
+HEADER = 21  # njoint, nref, dt, alpha, max_error, nqpos, nctrl,
+#              control_every, delay, resolution, rate_step, nnoise, control_dt,
+#              law (0 exojax, 1 ros2), antiwindup (pid.ANTIWINDUP's index),
+#              tracking_time_constant, i_min, i_max, u_clamp_min, u_clamp_max, error_deadband
+LAW_CODES = ("exojax", "ros2")
+EPSILON = float(np.finfo(float).eps)  # control_toolbox's is_zero tolerance
 
 
 class Loop(NamedTuple):
@@ -56,6 +60,16 @@ class Loop(NamedTuple):
     resolution: float = 0.0  # rad per encoder count (0: exact angle)
     torque_rate_limit: float = 0.0  # N m/s (0: none)
     noise: np.ndarray | None = None  # (N, j) rad, added to the angle at update n (row n)
+    # The law (exojax.core.pid.Law): "exojax", or "ros2" (control_toolbox's Pid) and its
+    # parameters; i_term sits in the INTEGRAL slot, e_last in ERROR, d_error in DERIVATIVE.
+    law: str = "exojax"
+    antiwindup: int = 0  # index in pid.ANTIWINDUP: none, conditional_integration, back_calc.
+    tracking_time_constant: float = 0.0  # s; 0: sqrt(Kd / Ki), Kp / Ki where Kd is zero
+    i_min: float = -np.inf  # N m
+    i_max: float = np.inf  # N m
+    u_clamp_min: float = 0.0  # N m; 0: minus the torque limit
+    u_clamp_max: float = 0.0  # N m; 0: the torque limit
+    error_deadband: float = EPSILON  # rad
 
 
 # Filled in by _compile_kernel, where numba is imported: the loop body below refers to them.
@@ -71,6 +85,9 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
     dt, alpha, max_error = head[2], head[3], head[4]
     every, delay, resolution, rate_step = int(head[7]), int(head[8]), head[9], head[10]
     nnoise, control_dt = int(head[11]), head[12]
+    ros2, antiwindup, t_t_set = head[13] != 0.0, int(head[14]), head[15]
+    i_min, i_max, u_clamp_min, u_clamp_max = head[16], head[17], head[18], head[19]
+    deadband = head[20]
     table = _carray(_as_f64_pointer(np.int64(ud[TABLE])), (HEADER + 3 * n + (nref + nnoise) * n,))
     qpos = _carray(_as_f64_pointer(qpos_address), (int(head[5]),))
     ctrl = _carray(_as_f64_pointer(ctrl_address), (int(head[6]),))
@@ -101,24 +118,56 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
             if resolution > 0:
                 y = resolution * np.floor(y / resolution + 0.5)
             measured = table[row + j] - y
-            if k == 0:  # pid.init: no integral, no derivative, no kick
-                ud[ERROR + j] = measured
+            if k == 0:  # pid.init_law: no integral, no derivative; "exojax": no kick
+                ud[ERROR + j] = 0.0 if ros2 else measured
                 ud[INTEGRAL + j] = 0.0
                 ud[DERIVATIVE + j] = 0.0
             kp, ki, kd = ud[GAINS + 3 * j], ud[GAINS + 3 * j + 1], ud[GAINS + 3 * j + 2]
-            derivative = ud[DERIVATIVE + j] + alpha * (
-                (measured - ud[ERROR + j]) / control_dt - ud[DERIVATIVE + j]
-            )
-            integral = ud[INTEGRAL + j] + measured * control_dt
-            unsaturated = kp * measured + ki * integral + kd * derivative
-            u = unsaturated  # NaN passes through, as in np.clip
-            if u < -limit:
-                u = -limit
-            if u > limit:
-                u = limit
-            if not ((unsaturated != u) and (measured * unsaturated > 0)):
-                ud[INTEGRAL + j] = integral
-            ud[DERIVATIVE + j] = derivative
+            if ros2:  # pid.ros2_step, operation for operation
+                d_error = (measured - ud[ERROR + j]) / control_dt
+                i_term = ud[INTEGRAL + j]
+                unsaturated = kp * measured + i_term + kd * d_error
+                u_min = -limit if u_clamp_min == 0.0 else u_clamp_min
+                u_max = limit if u_clamp_max == 0.0 else u_clamp_max
+                u = unsaturated
+                if u < u_min:
+                    u = u_min
+                if u > u_max:
+                    u = u_max
+                if not (abs(measured) <= deadband):
+                    if antiwindup == 2:
+                        if not (abs(ki) <= EPSILON):
+                            t_t = t_t_set
+                            if t_t == 0.0:
+                                t_t = kp / ki if abs(kd) <= EPSILON else np.sqrt(kd / ki)
+                            i_term = i_term + control_dt * (
+                                ki * measured + 1 / t_t * (u - unsaturated)
+                            )
+                    elif antiwindup == 1:
+                        if not ((abs(unsaturated - u) > EPSILON) and (measured * unsaturated > 0)):
+                            i_term = i_term + control_dt * ki * measured
+                    else:
+                        i_term = i_term + control_dt * ki * measured
+                if i_term < i_min:
+                    i_term = i_min
+                if i_term > i_max:
+                    i_term = i_max
+                ud[INTEGRAL + j] = i_term
+                ud[DERIVATIVE + j] = d_error
+            else:
+                derivative = ud[DERIVATIVE + j] + alpha * (
+                    (measured - ud[ERROR + j]) / control_dt - ud[DERIVATIVE + j]
+                )
+                integral = ud[INTEGRAL + j] + measured * control_dt
+                unsaturated = kp * measured + ki * integral + kd * derivative
+                u = unsaturated  # NaN passes through, as in np.clip
+                if u < -limit:
+                    u = -limit
+                if u > limit:
+                    u = limit
+                if not ((unsaturated != u) and (measured * unsaturated > 0)):
+                    ud[INTEGRAL + j] = integral
+                ud[DERIVATIVE + j] = derivative
             ud[ERROR + j] = measured
             if not np.isfinite(u):
                 bad = True
@@ -305,6 +354,14 @@ def table(loop: Loop) -> np.ndarray:
         loop.torque_rate_limit * control_dt,
         len(noise),
         control_dt,
+        LAW_CODES.index(loop.law),
+        loop.antiwindup,
+        loop.tracking_time_constant,
+        loop.i_min,
+        loop.i_max,
+        loop.u_clamp_min,
+        loop.u_clamp_max,
+        loop.error_deadband,
     ]
     parts = [head, loop.qpos, loop.actuator, loop.limit, qref.ravel(), noise.ravel()]
     return np.ascontiguousarray(np.concatenate([np.asarray(p, dtype=float) for p in parts]))

@@ -24,7 +24,7 @@ from exojax.runs import gains_files
 def controller(task: Task) -> dict:
     """The controller the gains were tuned in, beyond the gains: what a robot must reproduce."""
     joint = mujoco.mjtObj.mjOBJ_JOINT
-    return {
+    out = {
         "control_period_s": task.control_dt,
         "physics_step_s": task.dt,
         "derivative_tau_s": task.control.derivative_tau,
@@ -32,7 +32,13 @@ def controller(task: Task) -> dict:
         "effort_weight": task.control.weight_of_effort,
         # The loop the gains were tuned in (exojax.control_loop): rate, delay, encoder, noise.
         "loop": dataclasses.asdict(task.loop),
-        "antiwindup": "conditional_integration",
+        # The law a controller update runs (exojax.core.pid): "exojax" or "ros2".
+        "law": task.control.law,
+        "antiwindup": (
+            task.control.antiwindup_strategy
+            if task.control.law == "ros2"
+            else "conditional_integration"
+        ),
         "torque_limit_nm": dict(zip(JOINT_NAMES, map(float, task.adr.torque_limit), strict=True)),
         # The robot's own joint names (a user's MJCF names them), role by role.
         "joint_names": {
@@ -40,6 +46,24 @@ def controller(task: Task) -> dict:
             for role, j in zip(JOINT_NAMES, task.adr.joint, strict=True)
         },
     }
+    if task.control.law == "ros2":
+        # control_toolbox Pid's parameters beyond the gains, by their pid_controller names:
+        # the clamps per joint (None: unbounded, control_toolbox's +-inf), and a
+        # tracking_time_constant of 0 meaning control_toolbox's default from the gains.
+        law, limit = task.control.pid_law, np.asarray(task.adr.torque_limit, dtype=float)
+        u_min = -limit if law.u_clamp_min == 0 else np.full_like(limit, law.u_clamp_min)
+        u_max = limit if law.u_clamp_max == 0 else np.full_like(limit, law.u_clamp_max)
+        out["ros2"] = {
+            "antiwindup_strategy": law.antiwindup,
+            "tracking_time_constant": law.tracking_time_constant,
+            "i_clamp_min": float(law.i_clamp_min) if np.isfinite(law.i_clamp_min) else None,
+            "i_clamp_max": float(law.i_clamp_max) if np.isfinite(law.i_clamp_max) else None,
+            "u_clamp_min": dict(zip(JOINT_NAMES, map(float, u_min), strict=True)),
+            "u_clamp_max": dict(zip(JOINT_NAMES, map(float, u_max), strict=True)),
+            "error_deadband": law.error_deadband,
+            "derivative": "the raw difference of the error over the control period, no filter",
+        }
+    return out
 
 
 def finished_result(

@@ -155,6 +155,7 @@ def make_rollout(
     dt, control, loop = task.dt, task.control, task.loop
     every, delay, resolution = loop.control_every, loop.delay_periods, loop.resolution
     control_dt = task.control_dt
+    law = control.pid_law
     rate_step = loop.torque_rate_limit * control_dt
     noisy = loop.noise_std > 0
 
@@ -172,9 +173,7 @@ def make_rollout(
 
         def update(state, hold, measured):
             """A controller update: the law, then the delay line and the rate limit."""
-            u, state = pid.step(
-                state, measured, per_act, device.limit, control_dt, control.derivative_tau, jnp
-            )
+            u, state = pid.update(law, state, measured, per_act, device.limit, control_dt, jnp)
             finite = jnp.isfinite(u)
             _, hold = pid.actuate(hold, jnp.where(finite, u, 0.0), delay, rate_step, jnp)
             return state, hold, ~finite.all()
@@ -208,7 +207,7 @@ def make_rollout(
         zeros = jnp.zeros_like(error0)
         carry = (
             device.data0,
-            pid.init(_measured_error(device, device.qref[0], q0, 0), jnp),
+            pid.init_law(law, _measured_error(device, device.qref[0], q0, 0), jnp),
             pid.hold_init(error0.shape, delay, jnp),
             zeros,
             zeros,

@@ -7,8 +7,9 @@ that runs exojax's law there, so one call steps every simulation through the hor
 Python between steps:
 
 - the same law as `exojax.core.pid` (derivative filter, saturation, conditional-integration
-  anti-windup), in float64 and in the same order of operations, so that its ITAE equals the
-  NumPy loop's to rounding (the parity test holds it to 1e-9 relative);
+  anti-windup; or control_toolbox's Pid where `[control] law = "ros2"`), in float64 and in
+  the same order of operations, so that its ITAE equals the NumPy loop's to rounding (the
+  parity test holds it to 1e-9 relative);
 - the same loop around the law (`exojax.core.loop`: the controller's rate with the command
   held between updates, the delay line, the encoder's noise and counts, the torque-rate limit;
   `pid.measure` and `pid.actuate`), the noise read from the table, row n at update n;
@@ -96,7 +97,28 @@ def _probe_loops(dt: float):
     robot = ideal._replace(
         control_every=2, delay=2, resolution=2 * np.pi / 4096, torque_rate_limit=40.0, noise=noise
     )
-    return ideal, robot
+    # control_toolbox's law, back-calculating with an i_term clamp and a tighter u_clamp (the
+    # probe's gains saturate it), then conditionally integrating on the robot's loop.
+    ros2 = ideal._replace(law="ros2", antiwindup=2, i_min=-0.5, i_max=0.5, u_clamp_max=2.0)
+    ros2_robot = robot._replace(law="ros2", antiwindup=1, u_clamp_min=-0.8)
+    return ideal, robot, ros2, ros2_robot
+
+
+def law_of(loop: Loop):
+    """The `exojax.core.pid.Law` a native Loop runs (its NumPy statement's parameters)."""
+    from exojax.core import pid  # noqa: PLC0415 (native's import stays free of the array law)
+
+    return pid.Law(
+        name=loop.law,
+        derivative_tau=loop.derivative_tau,
+        antiwindup=pid.ANTIWINDUP[loop.antiwindup],
+        tracking_time_constant=loop.tracking_time_constant,
+        i_clamp_min=loop.i_min,
+        i_clamp_max=loop.i_max,
+        u_clamp_min=loop.u_clamp_min,
+        u_clamp_max=loop.u_clamp_max,
+        error_deadband=loop.error_deadband,
+    )
 
 
 def _reference_step(loop: Loop, k: int, q, gains, memory: dict):
@@ -114,12 +136,11 @@ def _reference_step(loop: Loop, k: int, q, gains, memory: dict):
         m = k // loop.control_every
         noise = None if loop.noise is None else loop.noise[m]
         measured = loop.qref[0] - pid.measure(q, noise, loop.resolution)
+        law = law_of(loop)
         if k == 0:
-            memory["pid"] = pid.init(measured)
+            memory["pid"] = pid.init_law(law, measured)
         control_dt = loop.control_every * loop.dt
-        u, memory["pid"] = pid.step(
-            memory["pid"], measured, gains, loop.limit, control_dt, loop.derivative_tau
-        )
+        u, memory["pid"] = pid.update(law, memory["pid"], measured, gains, loop.limit, control_dt)
         rate_step = loop.torque_rate_limit * control_dt
         _, memory["hold"] = pid.actuate(memory["hold"], u, loop.delay, rate_step)
     held = memory["hold"].held

@@ -74,7 +74,22 @@ def native_loop_of(task: Task, noise: np.ndarray | None = None) -> native.Loop:
         resolution=loop.resolution,
         torque_rate_limit=loop.torque_rate_limit,
         noise=noise,
+        **native_law_fields(task.control.pid_law),
     )
+
+
+def native_law_fields(law: pid.Law) -> dict:
+    """The native Loop's law fields of `law` (`exojax.core.pid_kernel.Loop`)."""
+    return {
+        "law": law.name,
+        "antiwindup": law.antiwindup_code,
+        "tracking_time_constant": law.tracking_time_constant,
+        "i_min": law.i_clamp_min,
+        "i_max": law.i_clamp_max,
+        "u_clamp_min": law.u_clamp_min,
+        "u_clamp_max": law.u_clamp_max,
+        "error_deadband": law.error_deadband,
+    }
 
 
 def _score(task: Task, itae, effort, diverged, groups: int):
@@ -135,6 +150,7 @@ def _run_numpy(tasks, scenario, gains, nthread: int, record: bool, noise):
     task = tasks[0]  # what the tasks share: addresses, step, horizon, control, loop
     adr, dt, control, loop = task.adr, task.dt, task.control, task.loop
     control_dt = task.control_dt
+    law = control.pid_law
     rate_step = loop.torque_rate_limit * control_dt
     sims = batch.Batch(task.mj_model, nsim=n, nthread=nthread)
     if any(t.mj_model is not task.mj_model for t in tasks):
@@ -173,10 +189,8 @@ def _run_numpy(tasks, scenario, gains, nthread: int, record: bool, noise):
                     q, noise[which, m] if noise.shape[1] else None, loop.resolution
                 )
                 if k == 0:
-                    state = pid.init(measured)
-                u, state = pid.step(
-                    state, measured, per_act, limit, control_dt, control.derivative_tau
-                )
+                    state = pid.init_law(law, measured)
+                u, state = pid.update(law, state, measured, per_act, limit, control_dt)
                 bad = ~np.isfinite(u)
                 diverged |= bad.any(-1)
                 u, hold = pid.actuate(hold, np.where(bad, 0.0, u), loop.delay_periods, rate_step)
