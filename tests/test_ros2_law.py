@@ -255,3 +255,24 @@ def test_hardware_config_with_the_ros2_law_tunes_end_to_end(tmp_path, backend):
     )
     assert all(np.isfinite(v) for v in result["itae"].values())
     assert config.build_task(config.load(path)).control.law == "ros2"
+
+
+def test_mjx_equals_the_c_engine_under_the_ros2_law(cycle_task):
+    """MJX (float32) equals the C engine on ITAE per joint to 1e-3 relative over a gait cycle
+    under the ros2 law (back_calculation, the default clamps) on the three sensible sets, as
+    under the exojax law. The fourth, 20 x BASE, chatters at the torque limit, where the raw
+    difference (Kd / T = 3e5 N m s/rad per rad) turns float32 round-off into different switching:
+    measured 4.5 % apart, so it is scored (finite on both) but not held to the tolerance."""
+    import jax.numpy as jnp  # noqa: PLC0415 (MJX only here)
+
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
+
+    t = _ros2(cycle_task, antiwindup_strategy="back_calculation")
+    gains = np.stack([0.7 * BASE, BASE, 2.0 * BASE, SATURATING])
+    c_itae = rollout_mujoco.evaluate(t, gains)
+    evaluate = rollout_mjx.make_evaluate(t)
+    mjx_itae = np.asarray(evaluate(rollout_mjx.put(t), jnp.asarray(gains, jnp.float32)), float)
+    assert np.isfinite(c_itae).all() and np.isfinite(mjx_itae).all()
+    worst = np.abs(mjx_itae[:3] / c_itae[:3] - 1).max()
+    print(f"MJX vs C engine under the ros2 law: largest relative ITAE difference {worst:.1e}")
+    np.testing.assert_allclose(mjx_itae[:3], c_itae[:3], rtol=1e-3)
