@@ -136,18 +136,22 @@ def robot_task(task, robot: dict, source: str):
     for k, role in enumerate(JOINT_NAMES):
         entry = robot.get("joints", {}).get(role) or {}
         key = f"{at}pid_controller gains.{names.get(role, role)}"
-        strategy = entry.get("antiwindup_strategy", ANTIWINDUP)
-        if strategy != ANTIWINDUP:
+        expected, law_name, i_clamps = _law_of(task)
+        strategy = entry.get("antiwindup_strategy", expected)
+        if strategy != expected:
             raise GainsError(
-                f"{key}.antiwindup_strategy is {strategy!r} but exojax's law (the config's) "
-                f"runs {ANTIWINDUP!r}: write antiwindup_strategy: {ANTIWINDUP}"
+                f"{key}.antiwindup_strategy is {strategy!r} but {law_name} (the config's) "
+                f"runs {expected!r}: write antiwindup_strategy: {expected}, or pass the config "
+                "the gains were tuned with"
             )
-        for name, unbounded in (("i_clamp_max", math.inf), ("i_clamp_min", -math.inf)):
-            value = _number(entry.get(name, unbounded), f"{key}.{name}")
-            if value != unbounded:
+        for name, bound in i_clamps:
+            value = _number(entry.get(name, bound), f"{key}.{name}")
+            if value != bound:
+                written = ".inf" if bound == math.inf else "-.inf" if bound == -math.inf else bound
                 raise GainsError(
-                    f"{key}.{name} is {value:g} but exojax's law has no integral clamp: write "
-                    f"{name}: {'.inf' if unbounded > 0 else '-.inf'}"
+                    f"{key}.{name} is {value:g} but {law_name} (the config's) clamps the "
+                    f"integral at {bound:g}: write {name}: {written}, or pass the config the "
+                    "gains were tuned with"
                 )
         ff = _number(entry.get("feedforward_gain", 0.0), f"{key}.feedforward_gain")
         if ff != 0:
@@ -176,6 +180,17 @@ def robot_task(task, robot: dict, source: str):
         limits.flags.writeable = False
         task = dataclasses.replace(task, adr=dataclasses.replace(task.adr, torque_limit=limits))
     return task, lowered
+
+
+def _law_of(task) -> tuple[str, str, tuple[tuple[str, float], ...]]:
+    """The config's law as a gains file must state it: its anti-windup strategy, its name in a
+    message, and its integral clamps (pid_controller's i_clamp_max and i_clamp_min)."""
+    if getattr(task.control, "law", "exojax") != "ros2":
+        clamps = (("i_clamp_max", math.inf), ("i_clamp_min", -math.inf))
+        return ANTIWINDUP, "exojax's law", clamps
+    law = task.control.pid_law
+    clamps = (("i_clamp_max", float(law.i_clamp_max)), ("i_clamp_min", float(law.i_clamp_min)))
+    return law.antiwindup, "the ros2 law", clamps
 
 
 def _number(value, where: str) -> float:

@@ -266,7 +266,7 @@ def test_evaluate_simulates_the_files_u_clamp(tmp_path, capsys):
             lambda raw: raw["pid_controller"]["ros__parameters"]["gains"]["ankle_r"].update(
                 i_clamp_max=2.0
             ),
-            ["i_clamp_max is 2", "no integral clamp"],
+            ["i_clamp_max is 2", "clamps the integral at inf"],
         ),
         (
             lambda raw: raw["pid_controller"]["ros__parameters"]["gains"]["knee_l"].update(
@@ -290,3 +290,33 @@ def test_what_the_simulation_cannot_run_is_refused_in_one_line(tmp_path, capsys,
     assert code == 2 and len(lines) == 1, err
     assert all(s in lines[0] for s in said), lines[0]
     assert not (out / "metrics.json").exists()
+
+
+def test_a_ros2_tune_exports_the_law_it_ran_and_evaluates_back_to_its_own_numbers(tmp_path):
+    """Tuned with law = "ros2" (back-calculation), gains.yaml carries that strategy and the law's
+    own keys, warns of no law pid_controller cannot run, and `evaluate --gains gains.yaml` with
+    the run's config re-simulates the result's ITAE."""
+    config = tmp_path / "ros2.toml"
+    config.write_text(
+        "[run]\nsteps = 200\nbackend = 'mujoco'\n[swarm]\nparticles = 4\niterations = 2\n"
+        "[control]\nlaw = 'ros2'\nantiwindup_strategy = 'back_calculation'\n"
+    )
+    run = tmp_path / "run"
+    assert cli.main(["tune", "--config", str(config), "--out", str(run)]) == 0
+    text = (run / "gains.yaml").read_text()
+    check_rcl_format(text)
+    assert "cannot run the law" not in text
+    gains = yaml.safe_load(text)["pid_controller"]["ros__parameters"]["gains"]
+    for joint in JOINT_NAMES:
+        entry = gains[joint]
+        assert set(entry) <= set(PID_GAIN_KEYS)
+        assert entry["antiwindup_strategy"] == "back_calculation"
+        assert {"tracking_time_constant", "error_deadband"} <= set(entry)
+    assert (
+        cli.main(["evaluate", "--gains", str(run / "gains.yaml"), "--out", str(tmp_path / "e")])
+        == 0
+    )
+    itae = json.loads((tmp_path / "e" / "metrics.json").read_text())["itae"]
+    tuned = json.loads((run / "result.json").read_text())["itae"]
+    for kind in ("hip", "knee", "ankle"):
+        assert itae[kind] == pytest.approx(tuned[kind], rel=1e-9)

@@ -54,6 +54,9 @@ GAINS_YAML_HEADER = """\
 #   gains.<joint>.p, i, d: Kp (N m/rad), Ki (N m/(rad s)), Kd (N m s/rad) on e = q_ref - q (rad);
 #   u_clamp_max/min: the torque limit the gains were simulated with (N m); antiwindup_strategy:
 #   conditional_integration; i_clamp_max/min: unbounded (exojax's law has no integral clamp).
+#   With law "ros2" (control_toolbox's Pid, the law pid_controller runs: exojax.core.pid.
+#   ros2_step) the strategy, tracking_time_constant, error_deadband, u_clamp and i_clamp are
+#   the ones simulated.
 #   The derivative is of the position error (reference_and_state_interfaces: [position]).
 #   `exojax evaluate --gains` simulates u_clamp as written (at most the model's limit) and
 #   refuses an update_rate, antiwindup_strategy or i_clamp it cannot simulate.
@@ -62,7 +65,8 @@ GAINS_YAML_HEADER = """\
 #   earlier exojax versions wrote; the controller manager loads no such controller from here.
 # {node} (exojax's own keys, which no controller reads):
 #   sides: "shared" (left and right of a joint kind tuned as one) or "separate";
-#   law: the PID law simulated ("exojax": exojax.core.pid);
+#   law: the PID law simulated ("exojax": exojax.core.pid.step, a filtered derivative;
+#     "ros2": control_toolbox's Pid as pid_controller runs it, exojax.core.pid.ros2_step);
 #   control_period_s: the period the loop was tuned at (the controller's: [loop] control_every
 #     physics steps), s;
 #   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
@@ -128,6 +132,31 @@ def _robot_names(control: dict) -> dict:
     return control.get("joint_names") or {role: role for role in JOINT_NAMES}
 
 
+def _law_parameters(control: dict, joint: str, clamp: float) -> dict:
+    """pid_controller's per-joint keys beyond p, i, d, as the simulated law ran: exojax's law
+    clamps to the torque limit and integrates conditionally, with no integral clamp; the ros2
+    law (`exojax.core.pid.ros2_step`) with its own strategy, clamps and deadband."""
+    ros2 = control.get("ros2") if control.get("law") == "ros2" else None
+    if ros2 is None:
+        return {
+            "u_clamp_max": clamp,
+            "u_clamp_min": -clamp,
+            "antiwindup_strategy": "conditional_integration",
+            "i_clamp_max": math.inf,
+            "i_clamp_min": -math.inf,
+        }
+    i_max, i_min = ros2["i_clamp_max"], ros2["i_clamp_min"]
+    return {
+        "u_clamp_max": min(clamp, float(ros2["u_clamp_max"][joint])),
+        "u_clamp_min": max(-clamp, float(ros2["u_clamp_min"][joint])),
+        "antiwindup_strategy": ros2["antiwindup_strategy"],
+        "tracking_time_constant": float(ros2["tracking_time_constant"]),
+        "error_deadband": float(ros2["error_deadband"]),
+        "i_clamp_max": math.inf if i_max is None else float(i_max),
+        "i_clamp_min": -math.inf if i_min is None else float(i_min),
+    }
+
+
 def ros2_parameters(result: dict) -> dict:
     """gains.yaml's content: the controller manager's rate and plugin, pid_controller's
     parameters for the six joints, the former joint_trajectory_controller gains, and exojax's
@@ -140,14 +169,7 @@ def ros2_parameters(result: dict) -> dict:
     names = _robot_names(control)
     by_role = to_ros2(gain_set)
     pid = {
-        names[joint]: {
-            **gains,
-            "u_clamp_max": float(clamp[joint]),
-            "u_clamp_min": -float(clamp[joint]),
-            "antiwindup_strategy": "conditional_integration",
-            "i_clamp_max": math.inf,
-            "i_clamp_min": -math.inf,
-        }
+        names[joint]: {**gains, **_law_parameters(control, joint, float(clamp[joint]))}
         for joint, gains in by_role.items()
     }
     subject = {k: v for k, v in dict(result.get("subject") or {}).items() if v is not None}
