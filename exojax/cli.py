@@ -137,6 +137,7 @@ def tune(args) -> int:
     """`exojax tune`: tune into --out with progress bars, then print the result in one line."""
     from exojax import api  # noqa: PLC0415
     from exojax.control import margin_floor  # noqa: PLC0415
+    from exojax.core import loop as control_loop  # noqa: PLC0415
     from exojax.runs import progress  # noqa: PLC0415
 
     config = _tune_config(args)
@@ -159,10 +160,43 @@ def tune(args) -> int:
     )
     _print_margin_flags(data)
     print(f"engine: {data['backend']} ({data['backend_why']})")
+    if config.loop == control_loop.default_loop_config():
+        print(
+            "loop: ideal (the PID at the physics rate on the exact angle, no delay): these gains "
+            "are for the ideal loop, not a robot's; add a [loop] as experiments/hardware.toml's"
+        )
+    miss = _margin_miss_text(data)
+    if miss:
+        print(miss)
     warning = _flags_text(data)
     if warning:
         print(warning)
     return 0
+
+
+def _margin_miss_text(data: dict) -> str:
+    """One warning line where the chosen set misses result.json's `margin_check` floor, naming
+    each group's margin below it; '' where it meets it (or the result has no check)."""
+    check = data.get("margin_check")
+    if not check or check["met"]:
+        return ""
+    gm_floor, pm_floor = check["min_gain_margin_db"], check["min_phase_margin_deg"]
+    missed = []
+    for name, m in data.get("margins", {}).items():
+        if not m["stable"]:
+            missed.append(f"{name} unstable")
+        if m["phase_margin_deg"] is not None and m["phase_margin_deg"] < pm_floor:
+            missed.append(f"{name} PM {m['phase_margin_deg']:.1f} deg")
+        if m["gain_margin_db"] is not None and m["gain_margin_db"] < gm_floor:
+            missed.append(f"{name} GM {m['gain_margin_db']:.1f} dB")
+    if check["held_to_floor"]:
+        way = "the floor is a penalty, not a limit: tune longer or with more particles"
+    else:
+        way = "tune with experiments/hardware.toml's [control] floor"
+    return (
+        f"warning: the gains miss the {gm_floor:g} dB / {pm_floor:g} deg stability-margin floor "
+        f"({', '.join(missed)}); {way}, or see docs/margins.md"
+    )
 
 
 def _flags_text(data: dict) -> str:

@@ -1,7 +1,7 @@
 """A finished tune's result.json: the chosen set's gains and ITAE beside Z-N's, which candidate
 it was, the engine and why, the subject it was tuned for, the controller it was tuned in, its
-stability margins and the margin floor it was held to, the search box and the gains at its
-bounds."""
+stability margins, the margin floor it was held to and whether it meets a floor, the search box
+and the gains at its bounds."""
 
 from __future__ import annotations
 
@@ -55,6 +55,7 @@ def finished_result(
     floor = margin_floor.floor_of(task.control)
     if floor.on:
         result["margin_floor"] = floor_record(floor, result["margins"])
+    result["margin_check"] = margin_check(floor, result["margins"])
     return result
 
 
@@ -65,6 +66,24 @@ def floor_record(floor: margin_floor.Floor, by_group: dict) -> dict:
         "min_gain_margin_db": floor.min_gain_margin_db,
         "min_phase_margin_deg": floor.min_phase_margin_deg,
         "met": not margins.flags(by_group, floor.min_gain_margin_db, floor.min_phase_margin_deg),
+    }
+
+
+def margin_check(floor: margin_floor.Floor, by_group: dict) -> dict:
+    """result.json's `margin_check`, written for every run: whether the chosen set meets a
+    stability-margin floor, judged as `floor_record` judges it. The floor is the run's own where
+    `[control]` sets one (`held_to_floor` true), else the usual design floor of 6 dB and 30 deg
+    (Franklin, Powell and Emami-Naeini, "Feedback Control of Dynamic Systems"; `margins`'
+    MIN_GAIN_MARGIN_DB and MIN_PHASE_MARGIN_DEG), which the run was not tuned to
+    (`held_to_floor` false): a set that misses it is still written, and the tune says so."""
+    held = floor.on
+    gm = floor.min_gain_margin_db if held else margins.MIN_GAIN_MARGIN_DB
+    pm = floor.min_phase_margin_deg if held else margins.MIN_PHASE_MARGIN_DEG
+    return {
+        "min_gain_margin_db": float(gm),
+        "min_phase_margin_deg": float(pm),
+        "met": not margins.flags(by_group, gm, pm),
+        "held_to_floor": held,
     }
 
 
