@@ -1,0 +1,1 @@
+python -m exojax tune --config experiments/patient.toml --out runs/patient --backend auto   # run as: nohup .venv/bin/python -m exojax tune --config experiments/patient.toml --out /tmp/sd/patient-full --backend auto, started 2026-12-22 11:59:26 UTC
