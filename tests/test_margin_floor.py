@@ -3,6 +3,7 @@ penalty factor, and a tune held to a floor."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -41,9 +42,21 @@ def _value(margin):
     return math.inf if margin is None else margin
 
 
-def test_grid_margins_agree_with_the_refined_ones(cycle_task, loops):
+@pytest.fixture(scope="module")
+def ros2_task(cycle_task):
+    """The cycle task under control_toolbox's law (`[control] law = "ros2"`)."""
+    return dataclasses.replace(
+        cycle_task, control=dataclasses.replace(cycle_task.control, law="ros2")
+    )
+
+
+@pytest.mark.parametrize("law", ["exojax", "ros2"])
+def test_grid_margins_agree_with_the_refined_ones(cycle_task, ros2_task, loops, law):
     """The worst margins of each kind read from the grid equal margins.margins' within the
-    stated tolerance, stability included, on stable and unstable sets alike."""
+    stated tolerance, stability included, on stable and unstable sets alike, under either law
+    (the ros2 law's raw-difference derivative and late integral in both)."""
+    if law == "ros2":
+        cycle_task, loops = ros2_task, margin_floor.make_loops(ros2_task, PERIOD)
     sets = _sets()
     found = margin_floor.worst(loops, sets)
     stable_seen = unstable_seen = False

@@ -113,14 +113,18 @@ def make_loops(
     theta = _grid([p for row in plants for p in row])
     z = np.exp(1j * theta)
     control_period = plants[0][0].dt
-    tau = task.control.derivative_tau
-    alpha = control_period / (tau + control_period)
-    integral = control_period * z / (z - 1)
-    derivative = (alpha / control_period) * (z - 1) / (z - (1 - alpha))
+    tau, law = task.control.derivative_tau, task.control.law
+    if law == "ros2":  # control_toolbox's Pid: the integral a period late, a raw difference
+        integral = margins.pid_response((0.0, 1.0, 0.0), z, control_period, tau, law)
+        derivative = margins.pid_response((0.0, 0.0, 1.0), z, control_period, tau, law)
+    else:
+        alpha = control_period / (tau + control_period)
+        integral = control_period * z / (z - 1)
+        derivative = (alpha / control_period) * (z - 1) / (z - (1 - alpha))
     response = np.array([[z**-delay * margins.plant_response(p, z) for p in row] for row in plants])
     size = max(len(p.a) for row in plants for p in row)
     affine = np.array(
-        [[_affine_closed_loop(_padded(p, size), tau, delay) for p in row] for row in plants]
+        [[_affine_closed_loop(_padded(p, size), tau, delay, law) for p in row] for row in plants]
     )
     per_gain = np.stack([response, response * integral, response * derivative], axis=1)
     return Loops(
@@ -134,13 +138,14 @@ def make_loops(
     )
 
 
-def _affine_closed_loop(plant, tau: float, delay: int) -> np.ndarray:
-    """(4, N, N): `margins.closed_loop` (with its integral state) as base, then its change per
-    unit of Kp, Ki and Kd; it is affine in the gains, so three evaluations give each part."""
-    one = margins.closed_loop(plant, [0.0, 1.0, 0.0], tau, delay)
-    two = margins.closed_loop(plant, [0.0, 2.0, 0.0], tau, delay)
-    kp = margins.closed_loop(plant, [1.0, 1.0, 0.0], tau, delay) - one
-    kd = margins.closed_loop(plant, [0.0, 1.0, 1.0], tau, delay) - one
+def _affine_closed_loop(plant, tau: float, delay: int, law: str = "exojax") -> np.ndarray:
+    """(4, N, N): `margins.closed_loop` (with its integral state) under `law` as base, then its
+    change per unit of Kp, Ki and Kd; it is affine in the gains, so three evaluations give each
+    part."""
+    one = margins.closed_loop(plant, [0.0, 1.0, 0.0], tau, delay, law)
+    two = margins.closed_loop(plant, [0.0, 2.0, 0.0], tau, delay, law)
+    kp = margins.closed_loop(plant, [1.0, 1.0, 0.0], tau, delay, law) - one
+    kd = margins.closed_loop(plant, [0.0, 1.0, 1.0], tau, delay, law) - one
     return np.stack([2 * one - two, kp, two - one, kd])
 
 
