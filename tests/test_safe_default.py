@@ -38,14 +38,15 @@ MEETING = {"hip": _group(9.0, 31.0), "knee": _group(20.0, 33.0), "ankle": _group
 
 
 def test_patient_config_tunes_in_the_hardware_loop_held_to_the_floor():
-    """experiments/patient.toml loads with hardware.toml's [loop] and the 6 dB / 30 deg floor."""
+    """experiments/patient.toml loads with hardware.toml's [loop], the law pid_controller runs
+    and the 6 dB / 30 deg floor."""
     loaded = config.load(PATIENT)
     hardware = config.load(HARDWARE)
     assert loaded.loop == hardware.loop != control_loop.default_loop_config()
     assert (loaded.loop.timestep, loaded.loop.delay_periods) == (0.001, 1)
     assert (loaded.control.min_gain_margin_db, loaded.control.min_phase_margin_deg) == (6.0, 30.0)
     assert margin_floor.floor_of(loaded.control).on
-    assert "law" not in tomllib.loads(PATIENT.read_text()).get("control", {})
+    assert loaded.control.law == "ros2"
 
 
 def test_margin_check_is_the_runs_floor_else_the_design_floor():
@@ -138,3 +139,18 @@ def test_a_run_that_meets_the_floor_prints_no_warning(tmp_path, capsys, monkeypa
     _fake_tune(monkeypatch, MEETING, margin_floor.Floor())
     assert cli.main(["tune", "--config", str(QUICK), "--out", str(tmp_path / "run")]) == 0
     assert "stability-margin floor" not in capsys.readouterr().out
+
+
+def test_the_readmes_patient_example_is_experiments_patient_toml():
+    """The README's tune-your-patient TOML parses and sets what experiments/patient.toml sets
+    (subject, gait period and cycles, sides, law, floors, loop), so the page shows the file."""
+    import re  # noqa: PLC0415
+
+    readme = (ROOT / "README.md").read_text()
+    block = re.search(r"```toml\n(subject = .*?)```", readme, re.S).group(1)
+    shown = tomllib.loads(block)
+    patient = tomllib.loads((ROOT / "experiments" / "patient.toml").read_text())
+    for table, keys in shown.items():
+        for key, value in keys.items():
+            assert patient[table][key] == value, (table, key)
+    assert {"subject", "gait", "run", "control", "loop"} <= set(shown)
