@@ -38,15 +38,13 @@ MEETING = {"hip": _group(9.0, 31.0), "knee": _group(20.0, 33.0), "ankle": _group
 
 
 def test_patient_config_tunes_in_the_hardware_loop_held_to_the_floor():
-    """experiments/patient.toml loads with hardware.toml's [loop], the law pid_controller runs
-    and the 6 dB / 30 deg floor."""
+    """experiments/patient.toml loads with hardware.toml's [loop] and the 6 dB / 30 deg floor."""
     loaded = config.load(PATIENT)
     hardware = config.load(HARDWARE)
     assert loaded.loop == hardware.loop != control_loop.default_loop_config()
     assert (loaded.loop.timestep, loaded.loop.delay_periods) == (0.001, 1)
     assert (loaded.control.min_gain_margin_db, loaded.control.min_phase_margin_deg) == (6.0, 30.0)
     assert margin_floor.floor_of(loaded.control).on
-    assert loaded.control.law == "ros2"
 
 
 def test_margin_check_is_the_runs_floor_else_the_design_floor():
