@@ -183,14 +183,23 @@ def closed_loop(
         command[i_int] += ki
     command[i_der] += kd * (1 - alpha)
     command[i_err] -= kd * alpha / period
-    m = np.zeros((nx, nx))
-    m[:n, :n] = a
-    applied = command if delay == 0 else np.eye(nx)[i_buf + delay - 1]
-    m[:n] += b @ applied[None]
+    m = _plant_and_delay(a, b, command, delay, i_buf)
     if with_integral:
         m[i_int] = np.eye(nx)[i_int] + period * error
     m[i_der] = (1 - alpha) * np.eye(nx)[i_der] + (alpha / period) * (error - np.eye(nx)[i_err])
     m[i_err] = error
+    return m
+
+
+def _plant_and_delay(a, b, command, delay: int, i_buf: int) -> np.ndarray:
+    """A closed loop's transition with the plant's rows (driven by the command, or by the delay
+    line's oldest slot) and the delay line's rows filled; the controller's rows are left 0.
+    `command` (nx,) is the command as a row over the whole state."""
+    nx, n = len(command), len(a)
+    m = np.zeros((nx, nx))
+    m[:n, :n] = a
+    applied = command if delay == 0 else np.eye(nx)[i_buf + delay - 1]
+    m[:n] += b @ applied[None]
     if delay:
         m[i_buf] = command
         for k in range(1, delay):
@@ -215,17 +224,10 @@ def _ros2_closed_loop(loop: linear_loop.LinearLoop, gains, delay: int) -> np.nda
     if with_integral:
         command[i_int] += 1.0
     command[i_err] -= kd / period
-    m = np.zeros((nx, nx))
-    m[:n, :n] = a
-    applied = command if delay == 0 else np.eye(nx)[i_buf + delay - 1]
-    m[:n] += b @ applied[None]
+    m = _plant_and_delay(a, b, command, delay, i_buf)
     if with_integral:
         m[i_int] = np.eye(nx)[i_int] + period * ki * error
     m[i_err] = error
-    if delay:
-        m[i_buf] = command
-        for k in range(1, delay):
-            m[i_buf + k, i_buf + k - 1] = 1.0
     return m
 
 
