@@ -287,16 +287,6 @@ def test_cooperative_rollouts_put_each_particle_in_the_bests_context():
 
 @pytest.mark.parametrize("groups", [3, 6])
 @pytest.mark.parametrize("mode", swarm.MODES)
-def test_uniform_position_runs_one_gain_set_everywhere(mode, groups):
-    """uniform_position gives a swarm every one of whose rollouts runs the given gains, for a
-    shared set (3 groups) and one with the sides apart (6)."""
-    gains = jnp.arange(3.0 * groups).reshape(groups, 3)
-    position, center = swarm.uniform_position(gains, mode, 5)
-    for g in swarm.to_gains(position, mode, center):
-        np.testing.assert_array_equal(g, gains)
-    np.testing.assert_array_equal(swarm.best_set(center, mode), gains)
-
-
 def test_six_swarms_per_joint_each_scored_by_its_own_joint():
     """With the sides apart, per-joint mode runs six swarms: particle p of swarm j is joint j of
     rollout p, and swarm j's fitness is joint j's ITAE."""

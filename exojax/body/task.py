@@ -39,9 +39,9 @@ class ControlConfig:
     # paper's 8 s horizon has an effort of 8 s; effort_weight in rad s^2 per s of effort.
     objective: str = "itae"
     effort_weight: float = EFFORT_WEIGHT
-    # A floor under the tuned set's stability margins (exojax.margin_floor): a joint kind whose
-    # loops fall below it has its fitness multiplied by a factor growing with the shortfall.
-    # 0 switches a floor off; 6 dB and 30 deg are the usual design floors (exojax.margins).
+    # A floor under the tuned set's stability margins (exojax.control.margin_floor): a joint kind
+    # whose loops fall below it has its fitness multiplied by a factor growing with the shortfall.
+    # 0 switches a floor off; 6 dB and 30 deg are the usual design floors (exojax.control.margins).
     min_gain_margin_db: float = 0.0
     min_phase_margin_deg: float = 0.0
     # The law a controller update runs (exojax.core.pid): "exojax", the derivative through the

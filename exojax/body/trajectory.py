@@ -26,7 +26,7 @@ class GaitConfig:
 
     period: float = 2.0  # s per cycle: slow gait on parallel bars
     cycles: float = 4.0  # horizon = cycles * period
-    file: str = ""  # a gait CSV (exojax.gait_file); "" = the built-in normative cycle
+    file: str = ""  # a gait CSV (exojax.body.gait_file); "" = the built-in normative cycle
     # Plausibility checks of the cycle (`exojax.body.gait_file.plausibility`), each refusing a
     # parseable but implausible file in one line that names the key turning it off. `check =
     # false` turns all four off; each narrower key one of them:

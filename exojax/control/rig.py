@@ -41,8 +41,8 @@ class ZNConfig:
     """What a Z-N search holds fixed.
 
     Nothing here is tuned to one subject: the pose, the ladder, each test's length and the
-    holding gains are derived from the model at hand (`exojax.zn.plan`). The per-kind tuples
-    (hip, knee, ankle) override a derivation when given; empty, the default, means derived.
+    holding gains are derived from the model at hand (`exojax.zn.planning.plan`). The per-kind
+    tuples (hip, knee, ankle) override a derivation when given; empty, the default, means derived.
     """
 
     step: float = 0.05  # rad: small, so the loop stays linear until it nears Ku

@@ -30,11 +30,11 @@ import math
 
 import numpy as np
 
-from exojax.core import pid_kernel as native_kernel
+from exojax.core import pid_kernel
 
 # The longest delay line: its room in the native loop's per-simulation state, which is laid out
 # (and its compiled body cached) in exojax.core.pid_kernel.
-MAX_DELAY = native_kernel.MAX_DELAY
+MAX_DELAY = pid_kernel.MAX_DELAY
 
 EVALUATION_STREAM = 0
 

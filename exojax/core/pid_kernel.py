@@ -54,7 +54,7 @@ class Loop(NamedTuple):
     dt: float  # s, the physics step
     derivative_tau: float  # s, the derivative filter's time constant
     max_error: float  # rad, |e| beyond it has diverged (inf: never)
-    # The loop around the law (exojax.control_loop); the defaults are the ideal loop.
+    # The loop around the law (exojax.core.loop); the defaults are the ideal loop.
     control_every: int = 1  # physics steps per controller update
     delay: int = 0  # controller updates from a command's computation to the motor
     resolution: float = 0.0  # rad per encoder count (0: exact angle)

@@ -1,7 +1,7 @@
 """Which engine finishes a batch of rollouts first, predicted from measured throughput.
 
 `--backend auto` asks this. The figures are the benchmark's (`benchmarks/results.json`),
-condensed per accelerator into `exojax/throughput.json` by `condense`:
+condensed per accelerator into `exojax/engines/throughput.json` by `condense`:
 
 - MJX: steps per second at each measured batch size, read at the batch at hand by log-log
   interpolation; below the smallest batch the time per step is held, above the largest the

@@ -12,7 +12,7 @@ The contract, on both engines:
 
 Row s of the gains runs on scenario s; K is 3 or 6 as for `exojax.body.task`. `stream` is the loop's
 measurement-noise stream every scenario reads (`task.noise(stream)`): tuning iteration k reads
-`control_loop.tuning_stream(k)`, as `exojax.tuning.tune` does; None reads the evaluation stream.
+`control_loop.tuning_stream(k)`, as `exojax.tuning.loop` does; None reads the evaluation stream.
 
 One horizon: scenarios of different gait periods run the same T steps (a fixed duration, the
 same for every scenario); a periodic reference simply continues past its cycles. ITAE weighs
@@ -129,7 +129,8 @@ def make_evaluator(
             scenarios, gains, one_call=one_call, stream=stream
         )
     if one_call:
-        from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415  (MJX loads only where it runs)
+        # MJX loads only where it runs.
+        from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
 
         score = scenarios_mjx.make_evaluator(scenarios, impl, batch, devices)
 
@@ -145,7 +146,8 @@ def _make_each_mjx(scenarios: Scenarios, impl: str, batch: int | None):
     """The reference on MJX: one compiled program and call per scenario."""
     import jax.numpy as jnp  # noqa: PLC0415
 
-    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415  (MJX loads only where it runs)
+    # MJX loads only where it runs.
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
 
     devices = [rollout_mjx.put(t, impl, batch) for t in scenarios.tasks]
     programs = [rollout_mjx.make_evaluate(t) for t in scenarios.tasks]

@@ -63,7 +63,7 @@ class SwarmConfig:
     spso_w: float = 0.7298  # Clerc & Kennedy (2002) constriction, as w, c1, c2
     spso_c: float = 1.49618
     init_spread: float = 0.5  # sigma: x = center * (1 + sigma * (2r - 1))
-    # The box (see exojax.search_space): "log", [bound_low, bound_high] x center searched in
+    # The box (see exojax.optim.search_space): "log", [bound_low, bound_high] x center searched in
     # log-gains, or "linear", [0, bound_scale x center] in the gains (the former box).
     space: str = "log"
     bound_low: float = 1 / 30
@@ -356,15 +356,6 @@ def best_set(
 def best_fitness_per_group(global_fitness: jax.Array, restarts: int = 1) -> jax.Array:
     """(R G,) global fitness to (G,): every swarm's best over the starts."""
     return jnp.min(_by_start(global_fitness, restarts), axis=0)
-
-
-def uniform_position(gains: jax.Array, mode: str, particles: int, restarts: int = 1):
-    """(position, global_position) for which every rollout of `to_gains` runs `gains` (K, 3),
-    over R starts with ``restarts`` R."""
-    center = jnp.tile(swarm_center(gains, mode), (restarts, 1))
-    return jnp.broadcast_to(
-        center[:, None, :], (center.shape[0], particles, center.shape[1])
-    ), center
 
 
 def swarm_center(zn_gains: jax.Array, mode: str) -> jax.Array:

@@ -46,7 +46,7 @@ from exojax.core import loop as control_loop
 from exojax.engines import scenarios
 from exojax.optim import swarm
 from exojax.runs import checkpoint
-from exojax.tuning.state import Batch, Run, empty_history, swarm_names  # noqa: F401
+from exojax.tuning.state import Batch, Run  # noqa: F401  (Run: the loop's input, named here)
 
 # The final candidates of a run: the swarms' final bests, the best set rolled out together, Z-N.
 CANDIDATES = 3
@@ -202,9 +202,13 @@ class _Floors:
 
     def __init__(self, floors, backend: str):
         self.floors = None if floors is None or not any(floors) else list(floors)
-        # MJX scores in float32 and weighs its rollouts there, on the device, before the update
-        # (a fused program's own arithmetic); the C engine's float64 scores are weighed as such.
+        # MJX's float32 scores are weighed in float32 (on the host, as the fused MJX program of a
+        # single tune did on the device); the C engine's float64 scores are weighed as such.
         self.fitness_dtype = np.float32 if backend == "mjx" else np.float64
+
+    def holds(self, r: Run) -> bool:
+        """Whether a floor holds run `r` (one scenario then: `check`)."""
+        return self.floors is not None and any(self.floors[s] for s in r.scenarios)
 
     def factors(self, r: Run, gains) -> np.ndarray | None:
         """(scenarios, n, K) each floor's factor of the sets `gains` (n, K, 3); None: no floor."""
@@ -308,7 +312,7 @@ class _Iterations:
         group's ITAE times its floor's factor where there are floors (one scenario then)."""
         batch = self.batch
         total = _total(together, r)
-        if self.floors.floors is None:
+        if not self.floors.holds(r):
             better = total < batch.combined_total[i]
         else:  # each set's factor computed alone, as a set is judged wherever it is judged
             new = self.floors.weighted(together[:, None], self.floors.factors(r, candidate[None]))

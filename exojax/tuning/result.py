@@ -14,7 +14,7 @@ from exojax import config as cfg
 from exojax import zn
 from exojax.body.task import Task
 from exojax.control import margin_floor, margins
-from exojax.core import gainset, metrics
+from exojax.core import gainset, metrics, pid
 from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
 from exojax.engines.choice import device_name
 from exojax.optim import search_space
@@ -30,7 +30,7 @@ def controller(task: Task) -> dict:
         "derivative_tau_s": task.control.derivative_tau,
         "objective": task.control.objective,
         "effort_weight": task.control.weight_of_effort,
-        # The loop the gains were tuned in (exojax.control_loop): rate, delay, encoder, noise.
+        # The loop the gains were tuned in (exojax.core.loop): rate, delay, encoder, noise.
         "loop": dataclasses.asdict(task.loop),
         # The law a controller update runs (exojax.core.pid): "exojax" or "ros2".
         "law": task.control.law,
@@ -51,8 +51,7 @@ def controller(task: Task) -> dict:
         # the clamps per joint (None: unbounded, control_toolbox's +-inf), and a
         # tracking_time_constant of 0 meaning control_toolbox's default from the gains.
         law, limit = task.control.pid_law, np.asarray(task.adr.torque_limit, dtype=float)
-        u_min = -limit if law.u_clamp_min == 0 else np.full_like(limit, law.u_clamp_min)
-        u_max = limit if law.u_clamp_max == 0 else np.full_like(limit, law.u_clamp_max)
+        u_min, u_max = pid.u_bounds(law, limit)
         out["ros2"] = {
             "antiwindup_strategy": law.antiwindup,
             "tracking_time_constant": law.tracking_time_constant,

@@ -110,8 +110,9 @@ class Batch:
 
     @property
     def single(self) -> bool:
-        """One run: checkpointed in a single tune's own layout."""
-        return len(self.runs) == 1
+        """One run over one scenario (a tune): checkpointed in a single tune's own layout, whose
+        record total is its ITAE summed; a robust set alone keeps the batch's."""
+        return len(self.runs) == 1 and len(self.runs[0].scenarios) == 1
 
     def snapshot(self) -> dict:
         if self.single:
@@ -148,7 +149,8 @@ class Batch:
                 "combined": {
                     "gains": np.asarray(restored["combined"]["gains"])[None],
                     "itae": np.asarray(restored["combined"]["itae"])[None],
-                    # One scenario: the record's total is its ITAE summed (`Loop.record`).
+                    # One scenario: the record's total is its ITAE summed
+                    # (`exojax.tuning.loop._Iterations._record`).
                     "total": np.asarray(restored["combined"]["itae"], np.float64).sum()[None],
                 },
             }

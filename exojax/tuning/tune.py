@@ -1,10 +1,10 @@
 """The tuning driver: Ziegler-Nichols, then K swarm iterations, checkpointed every iteration.
 
-A jitted iteration (evaluate every particle, then update the swarm) inside a plain Python loop
-that checkpoints, records history and reports progress between iterations. On `mjx` the rollout
-and the update are one jitted call; on `mujoco` the C engine scores the particles and the jitted
-update runs on the host. `auto` takes the engine `exojax.engines.choice.choose_backend`
-predicts to finish first; the run directory's files and refusals are `exojax.runs.run_dir`'s.
+A tune is the one run of `exojax.tuning.loop` in a run directory: each iteration the engine scores
+every rollout, then one jitted update per group of swarms runs, and the loop checkpoints, records
+history and reports progress between iterations. `auto` takes the engine
+`exojax.engines.choice.choose_backend` predicts to finish first; the run directory's files and
+refusals are `exojax.runs.run_dir`'s.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def run(
 
     Stages: check (refusals, the task, the engine; nothing written), start (config.json,
     run.json and Z-N up to zn.json; a user error there puts the directory back as it was, the run
-    `force` replaces included: `lifecycle.RunDir.starting`), seed (the swarms), iterate
+    `force` replaces included: `exojax.runs.lifecycle.RunDir.starting`), seed (the swarms), iterate
     (checkpointed every iteration) and finish (re-score the candidates, write the outputs).
 
     Args:

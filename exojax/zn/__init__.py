@@ -7,8 +7,8 @@ decaying; that gain is Ku, the period Tu, and a table turns them into PID gains.
 - `exojax.zn.analysis`: whether an oscillation decays (`analyse`), the search for Ku and Tu as
   a generator (`gain_search`) and its driver through one `simulate` (`ultimate_gain`), the
   table (`zn_gains`, `zn_array`).
-- `exojax.zn.plan`: each joint kind's test (`ZNTest`) derived from the model at hand (`plan`,
-  `plans`, `make_p_loop`); `zn.plan` is the function, the module is `exojax.zn.plan`.
+- `exojax.zn.planning`: each joint kind's test (`ZNTest`) derived from the model at hand (`plan`,
+  `plans`, `make_p_loop`).
 - `exojax.zn.search`: every joint kind's result for a cohort in lockstep (`run_zn_many`), and
   for one model (`run_zn`, its call with one model).
 
@@ -42,7 +42,7 @@ from exojax.zn.analysis import (
     zn_array,
     zn_gains,
 )
-from exojax.zn.plan import ZNTest, make_p_loop, plan, plans
+from exojax.zn.planning import ZNTest, make_p_loop, plan, plans
 from exojax.zn.search import CALL_SIMULATIONS, run_zn, run_zn_many
 
 __all__ = [

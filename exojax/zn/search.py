@@ -25,7 +25,7 @@ from exojax.control.rig import (
 )
 from exojax.core.joints import GAIN_NAMES, JOINT_KINDS
 from exojax.zn.analysis import Search, gain_search, ultimate_gain, zn_gains
-from exojax.zn.plan import plans
+from exojax.zn.planning import plans
 
 
 def _kind_result(ku: float, tu: float) -> dict:

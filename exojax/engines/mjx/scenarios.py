@@ -260,7 +260,7 @@ def make_evaluator(
     all scenarios; `stream` is the measurement noise's (`Task.noise`), None the evaluation one.
 
     Args:
-        scenarios: `exojax.engines.scenarios.Scenarios`.
+        scenarios: `exojax.engines.batch.Scenarios`.
         impl: MJX's implementation, "jax" or "warp".
         batch: particles per scenario of a call (P); the warp implementation needs it.
         devices: JAX devices to split the batch over; None takes all of them.

@@ -122,7 +122,7 @@ def law_of(loop: Loop):
 
 
 def _reference_step(loop: Loop, k: int, q, gains, memory: dict):
-    """Step k of `loop` by exojax.pid, the law's NumPy statement: the command at the motor."""
+    """Step k of `loop` by exojax.core.pid, the law's NumPy statement: the command at the motor."""
     from exojax.core import metrics, pid  # noqa: PLC0415
 
     error = loop.qref[0] - q
