@@ -1,7 +1,7 @@
 """Command line: `python -m exojax {tune,evaluate,cohort}` (cohort: `exojax.cohort.cli`).
 
 Bad input ends with one line on stderr and exit status 2, before any run directory is touched;
-an evaluation whose rollout diverged says so and exits 1. Both commands call `exojax.api`.
+an evaluation whose rollout diverged says so and exits 1. tune and evaluate call `exojax.api`.
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ import numpy as np
 
 from exojax.config import Config, ConfigError, build_task
 from exojax.control import margins
-from exojax.core import gainset, metrics
+from exojax.core import gainset, metrics, pid
 from exojax.core.gainset import GainsError
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
@@ -119,6 +119,8 @@ def robot_task(task, robot: dict, source: str):
                 f"update_rate: {round(ours)}"
             )
     tau = robot.get("derivative_filter_tau_s")
+    if tau is not None:
+        tau = _number(tau, f"{at}derivative_filter_tau_s")
     if tau is not None and not _close(tau, task.control.derivative_tau):
         raise GainsError(
             f"{at}derivative_filter_tau_s is {tau:g} s but the config's control.derivative_tau "
@@ -131,12 +133,15 @@ def robot_task(task, robot: dict, source: str):
             "pass the config the gains were tuned with"
         )
     names = robot.get("names", {})
+    if config_law == "ros2":
+        _check_ros2_joints(task, robot, names, at)
+        return task, {}
     limits = np.array(task.adr.torque_limit, dtype=float)
     lowered = {}
+    expected, law_name, i_clamps = _law_of(task)
     for k, role in enumerate(JOINT_NAMES):
         entry = robot.get("joints", {}).get(role) or {}
         key = f"{at}pid_controller gains.{names.get(role, role)}"
-        expected, law_name, i_clamps = _law_of(task)
         strategy = entry.get("antiwindup_strategy", expected)
         if strategy != expected:
             raise GainsError(
@@ -180,6 +185,42 @@ def robot_task(task, robot: dict, source: str):
         limits.flags.writeable = False
         task = dataclasses.replace(task, adr=dataclasses.replace(task.adr, torque_limit=limits))
     return task, lowered
+
+
+def _check_ros2_joints(task, robot: dict, names: dict, at: str) -> None:
+    """Under the ros2 law a gains file must state the config's law exactly: each joint's
+    strategy, tracking_time_constant, error_deadband, i_clamp and u_clamp (`pid.u_bounds` of the
+    model's limits); any other value is refused in one line, as the config is what is simulated.
+
+    Raises:
+        GainsError: the first value that differs, with the config's.
+    """
+    law = task.control.pid_law
+    limits = np.array(task.adr.torque_limit, dtype=float)
+    u_min, u_max = pid.u_bounds(law, limits)
+    for k, role in enumerate(JOINT_NAMES):
+        entry = robot.get("joints", {}).get(role) or {}
+        key = f"{at}pid_controller gains.{names.get(role, role)}"
+        wanted = {
+            "antiwindup_strategy": law.antiwindup,
+            "tracking_time_constant": float(law.tracking_time_constant),
+            "error_deadband": float(law.error_deadband),
+            "i_clamp_max": float(law.i_clamp_max),
+            "i_clamp_min": float(law.i_clamp_min),
+            "u_clamp_max": float(u_max[k]),
+            "u_clamp_min": float(u_min[k]),
+            "feedforward_gain": 0.0,
+        }
+        for name, value in wanted.items():
+            if name not in entry:
+                continue
+            got = entry[name] if name == "antiwindup_strategy" else _number(entry[name], key)
+            same = got == value if isinstance(value, str) else got == value or _close(got, value)
+            if not same:
+                raise GainsError(
+                    f"{key}.{name} is {got!r} but the config's ros2 law runs {value!r}: write "
+                    f"{name}: {value}, or pass the config the gains were tuned with"
+                )
 
 
 def _law_of(task) -> tuple[str, str, tuple[tuple[str, float], ...]]:

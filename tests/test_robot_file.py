@@ -320,3 +320,14 @@ def test_a_ros2_tune_exports_the_law_it_ran_and_evaluates_back_to_its_own_number
     tuned = json.loads((run / "result.json").read_text())["itae"]
     for kind in ("hip", "knee", "ankle"):
         assert itae[kind] == pytest.approx(tuned[kind], rel=1e-9)
+    # Under the ros2 law the config's clamps are what is simulated: a file that says otherwise
+    # is refused in one line, never silently run with the config's.
+    raw = yaml.safe_load(text)
+    for joint in ("knee_l", "knee_r"):
+        raw["pid_controller"]["ros__parameters"]["gains"][joint]["u_clamp_max"] = 10.0
+    edited = tmp_path / "edited.yaml"
+    edited.write_text(yaml.safe_dump(raw))
+    code = cli.main(
+        ["evaluate", "--gains", str(edited), "--config", str(config), "--out", str(tmp_path / "x")]
+    )
+    assert code == 2 and not (tmp_path / "x" / "metrics.json").exists()

@@ -27,7 +27,7 @@ from exojax.core import loop as control_loop
 from exojax.core import metrics, pid
 
 OBJECTIVES = ("itae", "itae+effort")
-EFFORT_WEIGHT = 0.1  # rad s^2 per s of effort, see ControlConfig (README: its scale)
+EFFORT_WEIGHT = 0.1  # rad s^2 per s of effort, see ControlConfig (docs/hardware-loop.md: its scale)
 
 
 @dataclasses.dataclass(frozen=True)

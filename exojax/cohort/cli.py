@@ -95,7 +95,8 @@ def tune(args) -> int:
 
 
 def predict(args) -> int:
-    """`exojax cohort predict`: write the schedule's gains for one patient as a gains JSON."""
+    """`exojax cohort predict`: write the schedule's gains for one patient as a gains JSON, or as
+    the robot's gains.yaml for a .yaml or .yml --out."""
     from exojax.cohort import schedule as cohort_schedule  # noqa: PLC0415
     from exojax.core import gainset  # noqa: PLC0415
     from exojax.runs.args import check_output_file  # noqa: PLC0415

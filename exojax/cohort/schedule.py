@@ -88,7 +88,7 @@ def choose(scores: list[np.ndarray | None]) -> int:
     lowest (Breiman et al. 1984, Classification and Regression Trees; Hastie, Tibshirani &
     Friedman 2009, The Elements of Statistical Learning, sec. 7.10). With six patients the LOO
     errors are noisy themselves: on gains of noise alone the plain minimum gives about half of
-    them a feature, this rule a quarter (README, Cohort). Candidates come simplest first, so the
+    them a feature, this rule a quarter (docs/cohort.md). Candidates come simplest first, so the
     earliest within the bound wins."""
     mse = [np.inf if e is None else float(np.mean(e**2)) for e in scores]
     best = int(np.argmin(mse))

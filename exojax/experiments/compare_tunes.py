@@ -57,7 +57,7 @@ def tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict,
     """Every method's tune for every seed, from one Z-N: ({method: [run]}, {method: [history]})
     with a run entry per tune (its gains, ITAE while tuning, wall time, directory); Z-N's list
     is left for its one gain set. Tunes finished earlier are read back, the others run together
-    (`_tune_batch`); None where `stop_after` ended them."""
+    (`tune_batch`); None where `stop_after` ended them."""
     from exojax import config as cfg  # noqa: PLC0415
 
     configs = {

@@ -29,8 +29,8 @@ USER_ERRORS = (
     ("exojax.body.gait_file", "GaitError"),
     ("exojax.body.model", "ModelError"),
     ("exojax.runs.lifecycle", "RunError"),
-    ("exojax.zn", "ZNError"),
-    ("exojax.engines.scenarios", "ScenarioError"),
+    ("exojax.control.rig", "ZNError"),
+    ("exojax.engines.batch", "ScenarioError"),
     ("exojax.experiments.render", "RenderError"),
 )
 

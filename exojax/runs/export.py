@@ -313,7 +313,15 @@ def from_yaml(raw) -> gainset.GainSet:
 
 # pid_controller's keys per joint that set how the law runs, beside p, i, d (the definition's
 # defaults where a file leaves them out).
-LOOP_KEYS = ("u_clamp_max", "u_clamp_min", "i_clamp_max", "i_clamp_min", "antiwindup_strategy")
+LOOP_KEYS = (
+    "u_clamp_max",
+    "u_clamp_min",
+    "i_clamp_max",
+    "i_clamp_min",
+    "antiwindup_strategy",
+    "tracking_time_constant",
+    "error_deadband",
+)
 
 
 def robot_settings(raw) -> dict:

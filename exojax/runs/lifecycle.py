@@ -1,4 +1,4 @@
-"""A run directory's lifecycle (refuse, force, resume, checkpoint) and the one line for bad input.
+"""A run directory's lifecycle (refuse, force, resume, checkpoint) and its kinds.
 
 Every command that writes a run directory (`exojax tune`, `exojax cohort`,
 `exojax.experiments.compare`, and any new one) goes through `RunDir`; every entry point ends
@@ -17,7 +17,7 @@ for a run from before it, by its files (`kind_on_disk`).
 A new command, start to end::
 
     from exojax.runs import command, lifecycle
-    from exojax.args import OneLineParser
+    from exojax.runs.args import OneLineParser
 
     FILES = ("config.json", "zn.json", "cohort.json", "report.md", "checkpoints")
 
@@ -31,7 +31,7 @@ A new command, start to end::
                 run.write_json("config.json", config_dict)
             zn_result = first_stage(run.path)  # bad input seen only now: the old run put back
         # past the first stage: the old run's files are deleted
-        with run.checkpoints() as checkpoints:  # exojax.checkpoint.Checkpoints, closed after
+        with run.checkpoints() as checkpoints:  # exojax.runs.checkpoint.Checkpoints, closed after
             ...
         run.write_json("cohort.json", results)  # +inf as null: strict JSON
         return 0

@@ -16,7 +16,7 @@ import sys
 
 from exojax import config as cfg
 from exojax.engines.choice import Choice
-from exojax.runs import export, jsonio, lifecycle, lock
+from exojax.runs import export, jsonio, lifecycle
 from exojax.runs.lifecycle import (
     RunError as RunError,  # the refusals' type, where callers look for it
 )
@@ -31,10 +31,6 @@ RUN_FILES = (
     "convergence.png",
     "checkpoints",
 )
-
-
-# A tune's entry point called from Python holds its directory while it runs: `@owning`.
-owning = lock.owning
 
 
 def directory(out: pathlib.Path) -> lifecycle.RunDir:

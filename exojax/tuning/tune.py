@@ -21,13 +21,13 @@ from exojax.body.task import Task
 from exojax.control import margin_floor
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
-from exojax.runs import run_dir
+from exojax.runs import lock, run_dir
 from exojax.tuning import loop, zn_stage
 from exojax.tuning import result as result_json
 from exojax.tuning.state import Run, swarm_names
 
 
-@run_dir.owning
+@lock.owning
 def run(
     config: cfg.Config,
     out: pathlib.Path,
