@@ -285,8 +285,6 @@ def test_cooperative_rollouts_put_each_particle_in_the_bests_context():
         np.testing.assert_array_equal(fitness[j], itae[j * 4 : (j + 1) * 4, j])
 
 
-@pytest.mark.parametrize("groups", [3, 6])
-@pytest.mark.parametrize("mode", swarm.MODES)
 def test_six_swarms_per_joint_each_scored_by_its_own_joint():
     """With the sides apart, per-joint mode runs six swarms: particle p of swarm j is joint j of
     rollout p, and swarm j's fitness is joint j's ITAE."""
