@@ -197,10 +197,6 @@ def zn_stage(plan_: Plan, out: pathlib.Path, progress=None) -> dict:
     return {p.id: zn_record.read(out / "patients" / p.id) for p in plan_.scenarios}
 
 
-def _zn_gains(zn_result: dict, groups: int) -> np.ndarray:
-    return gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
-
-
 def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[tuning_loop.Run], dict]:
     """The batch's runs and what each is: {"per_patient": {id: run index}, "robust": index}."""
     config, cohort = plan_.config, plan_.config.cohort
@@ -214,7 +210,7 @@ def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[tuning_loop.Run], dic
                     (s,),
                     config.swarm,
                     patient_seed(config.run.seed, p.id),
-                    _zn_gains(zn_results[p.id], groups),
+                    zn_record.zn_centre(zn_results[p.id], groups),
                     config.run.mode,
                 )
             )
@@ -222,7 +218,9 @@ def make_runs(plan_: Plan, zn_results: dict) -> tuple[list[tuning_loop.Run], dic
         train = [plan_.index(p.id) for p in plan_.train]
         # Centred on the training patients' Z-N (their geometric mean): theirs alone.
         centre = np.exp(
-            np.mean([np.log(_zn_gains(zn_results[p.id], groups)) for p in plan_.train], axis=0)
+            np.mean(
+                [np.log(zn_record.zn_centre(zn_results[p.id], groups)) for p in plan_.train], axis=0
+            )
         )
         which["robust"] = len(runs)
         runs.append(
@@ -333,7 +331,7 @@ def answer(plan_: Plan, zn_results: dict, outcomes, which: dict) -> dict:
     gains: dict = {m: {} for m in cohort_heldout.METHODS}
     for p in plan_.held_out:
         period = plan_.configs[p.id].gait.period
-        gains["zn"][p.id] = _zn_gains(zn_results[p.id], groups)
+        gains["zn"][p.id] = zn_record.zn_centre(zn_results[p.id], groups)
         if per_patient:
             gains["default"][p.id] = per_patient[DEFAULT_ID]
             gains["per_patient"][p.id] = per_patient[p.id]

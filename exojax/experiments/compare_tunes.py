@@ -119,13 +119,14 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
     engine call per iteration, each ending where `exojax.tuning.run` ends it alone; their run
     directories runs/<name>/ written as `exojax.tuning.run` writes them. Checkpointed every
     iteration in batch/; False where `stop_after` ended them."""
+    from exojax.core import gainset  # noqa: PLC0415
     from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
-    from exojax.tuning import on_task, tune  # noqa: PLC0415
+    from exojax.tuning import on_task, tune, zn_stage  # noqa: PLC0415
 
     choices = prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
     first = next(iter(configs.values()))
-    centre = on_task.zn_centre(zn_result, first.run.sides)
+    centre = zn_stage.zn_centre(zn_result, gainset.groups_of(first.run.sides))
     # Every run is scored on the one task (scenario 0): runs as scenarios of one model.
     runs = [
         tuning_loop.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()

@@ -133,8 +133,9 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
     study.json content, read back where it was finished earlier; None where `stop_after` ended
     the batch."""
     from exojax import config as cfg  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
     from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
-    from exojax.tuning import on_task  # noqa: PLC0415
+    from exojax.tuning import on_task, zn_stage  # noqa: PLC0415
 
     folder = out / name
     folder.mkdir(parents=True, exist_ok=True)
@@ -143,7 +144,7 @@ def run_problem(name: str, config, seeds: list[int], out: pathlib.Path, stop_aft
         return json.loads((folder / "study.json").read_text())
     task = cfg.build_task(config)
     zn_result = _zn(task, config, folder)
-    centre = on_task.zn_centre(zn_result, config.run.sides)
+    centre = zn_stage.zn_centre(zn_result, gainset.groups_of(config.run.sides))
     labels = [(m, s) for m in mr.RUN_METHODS for s in seeds]
     runs = [
         tuning_loop.Run(

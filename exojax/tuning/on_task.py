@@ -10,20 +10,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import numpy as np
-
-from exojax import zn
 from exojax.body.task import Task
 from exojax.control import margin_floor
-from exojax.core import gainset
 from exojax.runs import checkpoint, progress
 from exojax.tuning import loop as tuning_loop
-
-
-def zn_centre(zn_result: dict, sides: str) -> np.ndarray:
-    """The Z-N gains the swarms are centred on: per joint kind, or with the sides apart the
-    kind's gains on both sides."""
-    return gainset.GainSet(zn.zn_array(zn_result)).as_groups(gainset.groups_of(sides)).values
 
 
 def run(

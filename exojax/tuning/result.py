@@ -11,7 +11,6 @@ import mujoco
 import numpy as np
 
 from exojax import config as cfg
-from exojax import zn
 from exojax.body.task import Task
 from exojax.control import margin_floor, margins
 from exojax.core import gainset, metrics, pid
@@ -19,6 +18,7 @@ from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
 from exojax.engines.choice import device_name
 from exojax.optim import search_space
 from exojax.runs import gains_files
+from exojax.tuning import zn_stage
 
 
 def controller(task: Task) -> dict:
@@ -163,7 +163,7 @@ def at_bound(config: cfg.Config, tuned, zn_result: dict) -> list[list[str]]:
     """`[group, gain]` for every tuned gain within 2 % of its box's bound (see
     `search_space.at_bound`): the optimum may lie outside the box."""
     groups = len(tuned)
-    center = gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
+    center = zn_stage.zn_centre(zn_result, groups)
     lower, upper = search_space.bounds(np.asarray(center, float), config.swarm)
     near = np.logical_or(*search_space.at_bound(np.asarray(tuned, float), lower, upper))
     return [

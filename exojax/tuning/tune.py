@@ -72,8 +72,7 @@ def _run(config, out, task, choice, zn_result, started, stop_after, progress) ->
     """`run` past its first stage: the one run of `exojax.tuning.loop` seeded from Z-N, then
     its outputs."""
     # Z-N is per joint kind: with the sides apart, its gains seed both sides.
-    zn_gains = gainset.GainSet(zn.zn_array(zn_result))
-    zn_gains = zn_gains.as_groups(gainset.groups_of(config.run.sides)).values
+    zn_gains = zn_stage.zn_centre(zn_result, gainset.groups_of(config.run.sides))
     floor = margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)
     one = Run((0,), config.swarm, config.run.seed, zn_gains, config.run.mode)
     names = swarm_names(config.run.mode, len(zn_gains))

@@ -13,6 +13,11 @@ import pathlib
 import time
 from collections.abc import Callable
 
+import numpy as np
+
+from exojax import zn
+from exojax.core import gainset
+
 NAME = "zn.json"
 WALL = "zn_wall.json"
 
@@ -77,3 +82,9 @@ def cached_for(
     write(folder, result)
     (folder / WALL).write_text(json.dumps({"wall_s": seconds, "inputs": inputs}, indent=2) + "\n")
     return result, seconds
+
+
+def zn_centre(zn_result: dict, groups: int) -> np.ndarray:
+    """(K, 3) the Z-N gains a run's swarms are centred on: per joint kind (K = 3), or with the
+    sides tuned apart each kind's gains on both sides (K = 6)."""
+    return gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
