@@ -261,10 +261,9 @@ def check_ranges(
     eps = 1e-9
     for values, names, limits, joints in sides:
         degrees = np.degrees(values)
-        outside = (degrees < limits[:, 0] - eps) | (degrees > limits[:, 1] + eps)
-        if outside.any():
-            i, j = np.argwhere(outside)[0]
-            row = f"line {lines[i]}" if lines is not None else f"row {i + 1}"
+        found = _first_outside(degrees, limits, lines, eps)
+        if found:
+            row, i, j = found
             lo, hi = limits[j]
             raise GaitError(
                 f"{source} {row}, column {names[j]}: {degrees[i, j]:g} deg is outside the "
@@ -337,10 +336,9 @@ def plausibility(
     if gait.check_walking:
         kinds = [n.removesuffix("_r") for n in names]
         limits = np.array([WALKING_RANGE_DEG[k] for k in kinds])
-        outside = (degrees < limits[:, 0]) | (degrees > limits[:, 1])
-        if outside.any():
-            i, j = np.argwhere(outside)[0]
-            row = f"line {lines[i]}" if lines is not None else f"row {i + 1}"
+        found = _first_outside(degrees, limits, lines)
+        if found:
+            row, i, j = found
             lo, hi = limits[j]
             raise GaitError(
                 f"{source} {row}, column {names[j]}: {degrees[i, j]:g} deg is far outside "
@@ -385,3 +383,13 @@ def cycle_for(
             check_ranges(cycle, ranges, str(NORMATIVE_PATH))
         return cycle
     return read_cycle(gait.file, ranges, gait)
+
+
+def _first_outside(degrees: np.ndarray, limits: np.ndarray, lines, eps: float = 0.0):
+    """(where, row, column) of the first angle (rows, columns) outside its column's [lo, hi]
+    (less/more `eps`), `where` the file's line (or the row) for a message; None where all fit."""
+    outside = (degrees < limits[:, 0] - eps) | (degrees > limits[:, 1] + eps)
+    if not outside.any():
+        return None
+    i, j = np.argwhere(outside)[0]
+    return (f"line {lines[i]}" if lines is not None else f"row {i + 1}"), i, j
