@@ -193,7 +193,7 @@ def test_a_law_pid_controller_cannot_run_warns_in_the_header_and_on_stderr(tmp_p
     """exojax's filtered derivative: one stderr line and the header says it; an unfiltered law
     warns nowhere."""
     path = tmp_path / "gains.yaml"
-    gains_files.warn(path, gains_files.write_robot_file(path, _result()))
+    export.warn(path, export.write_robot_file(path, _result()))
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "pid_controller cannot run the law" in err[0], err
     assert "# WARNING: pid_controller cannot run the law" in path.read_text()

@@ -139,7 +139,7 @@ def predict(args) -> int:
 def _write_robot_file(args, content: dict) -> None:
     """The predicted gains as the robot's gains.yaml: the controller of the cohort's config (the
     config.json beside the schedule) built for the patient, whom it names in its subject."""
-    from exojax.runs import gains_files  # noqa: PLC0415
+    from exojax.runs import export, gains_files  # noqa: PLC0415
     from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
     path = args.schedule.parent / "config.json"
@@ -159,7 +159,7 @@ def _write_robot_file(args, content: dict) -> None:
         "predicted_from": content["schedule"],
     }
     origin = f"predicted by exojax's cohort schedule {args.schedule}"
-    gains_files.warn(args.out, gains_files.write_robot_file(args.out, result, origin))
+    export.warn(args.out, export.write_robot_file(args.out, result, origin))
 
 
 def _check_not_a_run_file(out: pathlib.Path) -> None:

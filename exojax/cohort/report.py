@@ -15,7 +15,7 @@ from exojax.cohort import heldout as cohort_heldout
 from exojax.cohort.patients import DEFAULT_ID, patient_seed
 from exojax.core import gainset
 from exojax.engines import choice as engine_choice
-from exojax.runs import gains_files, jsonio, markdown
+from exojax.runs import export, gains_files, jsonio, markdown
 from exojax.tuning import result as tuning_result
 
 
@@ -121,7 +121,7 @@ def write(out: pathlib.Path, plan_, result_: dict, outcomes, which, answers) -> 
     if "robust" in result_:
         warnings += _robust_files(out / "robust", plan_.configs[DEFAULT_ID], result_)
     for line in dict.fromkeys(warnings):
-        gains_files.warn(f"{out}'s gains.yaml files", [line])
+        export.warn(f"{out}'s gains.yaml files", [line])
     if answers["schedule"] is not None:
         (out / "schedule.json").write_text(json.dumps(answers["schedule"], indent=2) + "\n")
     jsonio.write_json(out / "cohort.json", result_)
@@ -152,7 +152,7 @@ def _patient_files(folder: pathlib.Path, config: cfg.Config, result_, outcome, p
     one["controller"] = tuning_result.controller(cfg.build_task(config))
     jsonio.write_json(folder / "result.json", one)
     jsonio.write_json(folder / "history.json", outcome.history)
-    return gains_files.write_robot_file(folder / "gains.yaml", one)
+    return export.write_robot_file(folder / "gains.yaml", one)
 
 
 def _robust_files(folder: pathlib.Path, config: cfg.Config, result_: dict) -> list:
@@ -172,7 +172,7 @@ def _robust_files(folder: pathlib.Path, config: cfg.Config, result_: dict) -> li
         f"training patients ({how}; {p['method']}, {p['iterations']} iterations x "
         f"{p['particles']} particles, seed {p['seed']}, sides {p['sides']})"
     )
-    return gains_files.write_robot_file(folder / "gains.yaml", one, origin)
+    return export.write_robot_file(folder / "gains.yaml", one, origin)
 
 
 def _g(value: float) -> str:

@@ -14,6 +14,8 @@ here is pure: writing a file is `exojax.runs.gains_files`', reading one too.
 from __future__ import annotations
 
 import math
+import pathlib
+import sys
 
 import numpy as np
 
@@ -352,3 +354,16 @@ def robot_settings(raw) -> dict:
         "law": info.get("law"),
         "names": dict(names or {role: role for role in JOINT_NAMES}),
     }
+
+
+def write_robot_file(path: str | pathlib.Path, result: dict, origin: str | None = None) -> list:
+    """gains.yaml (`export.gains_yaml`) at `path`; the line for stderr (`warn`) where
+    pid_controller cannot run the law the gains were tuned with (its header says so too)."""
+    pathlib.Path(path).write_text(gains_yaml(result, origin))
+    return [w for w in (law_warning(result),) if w]
+
+
+def warn(path, warnings: list, file=None) -> None:
+    """One stderr line per warning of a written gains.yaml."""
+    for line in warnings:
+        print(warning_line(path, line), file=file or sys.stderr)

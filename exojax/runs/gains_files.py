@@ -11,7 +11,6 @@ import dataclasses
 import json
 import math
 import pathlib
-import sys
 
 from exojax.core import gainset
 from exojax.core.gainset import GainsError
@@ -363,19 +362,6 @@ def load(path: str | pathlib.Path) -> gainset.GainSet:
         return RobotGainSet(gain_set.values, export.robot_settings(raw), str(path))
     except GainsError as err:  # the content's error, told with the file it is in
         raise GainsError(f"{path}: {err}") from None
-
-
-def write_robot_file(path: str | pathlib.Path, result: dict, origin: str | None = None) -> list:
-    """gains.yaml (`export.gains_yaml`) at `path`; the line for stderr (`warn`) where
-    pid_controller cannot run the law the gains were tuned with (its header says so too)."""
-    pathlib.Path(path).write_text(export.gains_yaml(result, origin))
-    return [w for w in (export.law_warning(result),) if w]
-
-
-def warn(path, warnings: list, file=None) -> None:
-    """One stderr line per warning of a written gains.yaml."""
-    for line in warnings:
-        print(export.warning_line(path, line), file=file or sys.stderr)
 
 
 def load_made_for(path: str | pathlib.Path) -> dict:

@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import pathlib
-import sys
 
 from exojax import config as cfg
 from exojax.engines.choice import Choice
@@ -155,10 +154,7 @@ def write(out: pathlib.Path, result: dict, history: dict) -> None:
     """A finished run's outputs in `out`: history.json, result.json, gains.yaml, convergence.png."""
     jsonio.write_json(out / "history.json", history)
     jsonio.write_json(out / "result.json", result)
-    (out / "gains.yaml").write_text(export.gains_yaml(result))
-    warning = export.law_warning(result)  # pid_controller cannot run the law: one line
-    if warning:
-        print(export.warning_line(out / "gains.yaml", warning), file=sys.stderr)
+    export.warn(out / "gains.yaml", export.write_robot_file(out / "gains.yaml", result))
     from exojax.runs import plots  # noqa: PLC0415  (matplotlib only once a run has finished)
 
     plots.convergence(history, out / "convergence.png")
