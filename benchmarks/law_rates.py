@@ -11,6 +11,11 @@ whether the rollout diverged, and the fraction of controller updates at a torque
 (|command| within 0.1 % of the joint's limit, over the six joints).
 
     python benchmarks/law_rates.py --iterations 30 --out runs/law_rates   # a table and rows.json
+
+The derivative filter as a choice: `--taus 1,2,5,10,20` tunes the "exojax" law once per filter
+time constant (ms, `[control] derivative_tau`) at each rate asked for, e.g.
+
+    python benchmarks/law_rates.py --laws exojax --rates 1000 --taus 1,2,5,10,20 --out runs/taus
 """
 
 from __future__ import annotations
@@ -31,20 +36,25 @@ from exojax.control import disk_margins, margins
 HARDWARE = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "hardware.toml"
 RATES = {1000: 1, 500: 2, 250: 4}  # Hz -> control_every on the 1 ms physics step
 LAWS = ("exojax", "ros2")
+DEFAULT_TAU = 0.005  # s, [control] derivative_tau's default: its rows say nothing of the filter
 
 
-def row(law: str, hz: int, iterations: int, out: pathlib.Path) -> dict:
+def row(law: str, hz: int, iterations: int, out: pathlib.Path, tau_ms: float | None = None) -> dict:
+    """One tune and its evaluation: `law` at `hz`, the "exojax" law's filter at `tau_ms` ms (None:
+    the config's, 5 ms)."""
     config = cfg.load(HARDWARE)
     config = cfg.override(config, iterations=iterations, backend="mujoco")
+    control = dataclasses.replace(config.control, law=law)
+    if tau_ms is not None:
+        control = dataclasses.replace(control, derivative_tau=tau_ms / 1000)
     config = cfg.validate(
         dataclasses.replace(
-            config,
-            loop=dataclasses.replace(config.loop, control_every=RATES[hz]),
-            control=dataclasses.replace(config.control, law=law),
+            config, loop=dataclasses.replace(config.loop, control_every=RATES[hz]), control=control
         )
     )
     started = time.perf_counter()
-    result = tuning.run(config, out / f"{law}-{hz}", force=True)
+    name = f"{law}-{hz}" if tau_ms is None else f"{law}-{hz}-tau{tau_ms:g}ms"
+    result = tuning.run(config, out / name, force=True)
     metrics, traces = evaluation.simulate(config, result["gains"], "mujoco")
     limit = np.asarray(list(result["controller"]["torque_limit_nm"].values()), float)
     every = RATES[hz]
@@ -56,6 +66,8 @@ def row(law: str, hz: int, iterations: int, out: pathlib.Path) -> dict:
     return {
         "law": law,
         "rate_hz": hz,
+        # the "exojax" law's derivative filter (s); the "ros2" law has none
+        "derivative_tau_s": config.control.derivative_tau if law == "exojax" else None,
         # the set itself, so that any later check of a row (its held loops' margins, say) can be
         # rerun on it
         "gains": result["gains"],
@@ -104,8 +116,11 @@ def table(rows: list[dict]) -> str:
             f"{_number(r['disk_phase_margin_deg_loop_at_a_time'], 1)} "
             f"({r['disk_joint_loop_at_a_time']})"
         )
+        law = r["law"]
+        if r.get("derivative_tau_s") is not None and r["derivative_tau_s"] != DEFAULT_TAU:
+            law += f" (Tf {1000 * r['derivative_tau_s']:g} ms)"
         lines.append(
-            f"| {r['law']} | {r['rate_hz']:,} Hz".replace(",", " ")
+            f"| {law} | {r['rate_hz']:,} Hz".replace(",", " ")
             + f" | {r['itae_total']:.3f} | {_number(r['worst_gain_margin_db'], 1)} "
             f"| {_number(r['worst_phase_margin_deg'], 1)} | {coupled} | {alone} "
             f"| {'yes' if r['floor_met'] else 'no'} | {100 * r['updates_at_torque_limit']:.0f} % |"
@@ -117,12 +132,20 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--iterations", type=int, default=30)
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/law_rates"))
+    p.add_argument("--laws", default=",".join(LAWS), help="comma-separated, of " + ", ".join(LAWS))
+    p.add_argument("--rates", default=",".join(map(str, RATES)), help="Hz, of 1000, 500, 250")
+    p.add_argument("--taus", default="", help='ms, the "exojax" law\'s filters (default: 5 ms)')
     args = p.parse_args(argv)
+    laws, rates = args.laws.split(","), [int(r) for r in args.rates.split(",")]
+    taus = [float(t) for t in args.taus.split(",")] if args.taus else [None]
+    if not set(laws) <= set(LAWS) or not set(rates) <= set(RATES):
+        p.error(f"--laws within {LAWS}, --rates within {tuple(RATES)}")
     rows = []
-    for law in LAWS:
-        for hz in RATES:
-            rows.append(row(law, hz, args.iterations, args.out))
-            print(json.dumps(rows[-1]), flush=True)
+    for law in laws:
+        for hz in rates:
+            for tau_ms in taus if law == "exojax" else [None]:
+                rows.append(row(law, hz, args.iterations, args.out, tau_ms))
+                print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "rows.json").write_text(json.dumps(rows, indent=2) + "\n")
     (args.out / "table.md").write_text(table(rows))

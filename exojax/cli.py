@@ -14,7 +14,7 @@ from exojax import config as cfg
 from exojax.cohort import cli as cohort_cli
 from exojax.config.schema import MAX_COUNT
 from exojax.optim import swarm
-from exojax.runs import command
+from exojax.runs import command, export
 from exojax.runs.args import (
     OneLineParser,
     UsageError,
@@ -184,7 +184,12 @@ def tune(args) -> int:
             "loop: ideal (the PID at the physics rate on the exact angle, no delay): these gains "
             "are for the ideal loop, not a robot's; add a [loop] as experiments/hardware.toml's"
         )
-    for miss in (_margin_miss_text(data), _limit_miss_text(data)):
+    diverged = export.divergence_warning(data)
+    for miss in (
+        f"warning: {diverged}" if diverged else "",
+        _margin_miss_text(data),
+        _limit_miss_text(data),
+    ):
         if miss:
             print(miss)
     warning = _flags_text(data)

@@ -222,6 +222,17 @@ def test_a_missed_margin_floor_is_one_header_line():
         assert "stability-margin floor" not in export.gains_yaml({**result, key: met})
 
 
+def test_a_set_that_diverged_is_one_header_line():
+    """A chosen set whose re-simulation diverged (result.json's ITAE null) says so first."""
+    assert export.divergence_warning(_result()) is None
+    result = {**_result(), "itae": {"hip": 0.4, "knee": None, "ankle": None, "total": None}}
+    lines = [line for line in export.gains_yaml(result).splitlines() if "diverged" in line]
+    assert len(lines) == 1 and lines[0].startswith("# WARNING: the set diverged"), lines
+    assert "(knee, ankle)" in lines[0] and "do not load" in lines[0]
+    finite = {**result, "itae": {"hip": 0.4, "knee": 0.5, "ankle": 0.4, "total": 1.3}}
+    assert "diverged" not in export.gains_yaml(finite)
+
+
 def _evaluate(tmp_path, capsys, raw, name):
     path = tmp_path / f"{name}.yaml"
     path.write_text(yaml.safe_dump(raw))

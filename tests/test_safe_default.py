@@ -94,12 +94,12 @@ def test_a_run_without_a_floor_records_the_design_floor_check(tmp_path, capsys):
     assert len(ideal) == 1 and "ideal loop" in ideal[0], printed
 
 
-def _fake_tune(monkeypatch, by_group, floor):
+def _fake_tune(monkeypatch, by_group, floor, itae=None):
     data = {
         "method": "apso",
         "backend": "mujoco",
         "backend_why": "asked for",
-        "itae": {"hip": 0.4, "knee": 0.5, "ankle": 0.4, "total": 1.3},
+        "itae": itae or {"hip": 0.4, "knee": 0.5, "ankle": 0.4, "total": 1.3},
         "zn_itae": {"hip": 12.0, "knee": 8.0, "ankle": 8.0, "total": 28.0},
         "wall_s": 1.0,
         "margins": by_group,
@@ -137,6 +137,17 @@ def test_a_run_that_meets_the_floor_prints_no_warning(tmp_path, capsys, monkeypa
     _fake_tune(monkeypatch, MEETING, margin_floor.Floor())
     assert cli.main(["tune", "--config", str(QUICK), "--out", str(tmp_path / "run")]) == 0
     assert "stability-margin floor" not in capsys.readouterr().out
+
+
+def test_a_set_that_diverged_says_so_in_one_line(tmp_path, capsys, monkeypatch):
+    inf = float("inf")
+    diverged = {"hip": inf, "knee": 0.5, "ankle": inf, "total": inf}
+    _fake_tune(monkeypatch, MEETING, margin_floor.Floor(), itae=diverged)
+    assert cli.main(["tune", "--config", str(QUICK), "--out", str(tmp_path / "run")]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    warned = [line for line in printed if "the set diverged" in line]
+    assert len(warned) == 1 and warned[0].startswith("warning: the set diverged"), printed
+    assert "(hip, ankle)" in warned[0]
 
 
 def test_the_readmes_patient_example_is_experiments_patient_toml():

@@ -129,6 +129,21 @@ def margin_warning(result: dict) -> str | None:
     )
 
 
+def divergence_warning(result: dict) -> str | None:
+    """One line where result.json's chosen set diverged on the evaluation stream (an ITAE of
+    inf, null in the file: the rollout left the reference past `[control] max_error`), naming
+    the groups."""
+    itae = result.get("itae") or {}
+    diverged = [g for g, v in itae.items() if g != "total" and (v is None or not math.isfinite(v))]
+    if not diverged:
+        return None
+    return (
+        f"the set diverged when re-simulated on the evaluation stream ({', '.join(diverged)}): "
+        "do not load these gains; tune longer, with more particles, or under "
+        "[control] max_limit_fraction"
+    )
+
+
 def _robot_names(control: dict) -> dict:
     """role -> the robot's joint name (the roles themselves where the result names none)."""
     return control.get("joint_names") or {role: role for role in JOINT_NAMES}
@@ -210,9 +225,10 @@ def ros2_parameters(result: dict) -> dict:
 
 
 def warnings_of(result: dict) -> list[str]:
-    """The lines gains.yaml's header warns with: the law pid_controller cannot run, the
-    stability-margin floor missed."""
-    return [w for w in (law_warning(result), margin_warning(result)) if w]
+    """The lines gains.yaml's header warns with: a set that diverged, the law pid_controller
+    cannot run, the stability-margin floor missed."""
+    found = (divergence_warning(result), law_warning(result), margin_warning(result))
+    return [w for w in found if w]
 
 
 def gains_yaml(result: dict, origin: str | None = None) -> str:
