@@ -12,6 +12,11 @@ import pathlib
 
 # Before anything imports jax: the tests run on the CPU unless JAX_PLATFORMS says otherwise.
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Before anything imports numpy: its AVX-512 (x86-64-v4) kernels off, so that numpy's sines and
+# exponentials (the margins' frequency responses) round as on a CPU without AVX-512, and the
+# recorded results (tests/test_record.py) hold to the bit on either. Measured: with them on, a
+# margin differed in its last digits (18.80295798664315 deg against 18.80295798664318).
+os.environ.setdefault("NPY_DISABLE_CPU_FEATURES", "X86_V4 AVX512_ICL AVX512_SPR")
 
 import absl.logging  # noqa: E402
 import jax  # noqa: E402

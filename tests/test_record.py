@@ -51,6 +51,11 @@ CASES = {
 }
 
 VOLATILE = {"wall_s", "date"}
+# MJX's float32 sums are compiled by XLA for the host's CPU, whose vector width changes their
+# rounding: on a CPU with AVX-512 the quick MJX case's ITAE differed from the record by up to
+# 6e-7 relative (0.01452587359 against 0.01452587452) while every gain and margin held to the
+# bit. Its numbers are held to this relative tolerance; every other case to the bit.
+FLOAT32_CASES = {"quick_mjx": 2e-6}
 
 
 def _strip(value, out: str):
@@ -81,9 +86,10 @@ def produce(case: str, out: pathlib.Path) -> dict:
     return {name: _strip(json.loads((out / name).read_text()), str(out)) for name in files}
 
 
-def differences(record, produced, where: str = "") -> list[str]:
+def differences(record, produced, where: str = "", rtol: float = 0.0) -> list[str]:
     """Where `produced` fails to hold `record`: a recorded key absent or a value not equal (a
-    dict may hold keys the record does not); [] where it holds it."""
+    dict may hold keys the record does not), numbers within `rtol` relative of the record's
+    (0: equal to the bit); [] where it holds it."""
     if isinstance(record, dict):
         if not isinstance(produced, dict):
             return [f"{where or 'the output'}: {produced!r}, recorded a dict"]
@@ -93,7 +99,7 @@ def differences(record, produced, where: str = "") -> list[str]:
             if key not in produced:
                 found.append(f"{at}: absent")
             else:
-                found += differences(value, produced[key], at)
+                found += differences(value, produced[key], at, rtol)
         return found
     if isinstance(record, list):
         if not isinstance(produced, list) or len(produced) != len(record):
@@ -101,11 +107,18 @@ def differences(record, produced, where: str = "") -> list[str]:
         return [
             d
             for i, (r, p) in enumerate(zip(record, produced, strict=True))
-            for d in differences(r, p, f"{where}[{i}]")
+            for d in differences(r, p, f"{where}[{i}]", rtol)
         ]
+    if rtol and _numbers(record, produced):
+        if abs(produced - record) <= rtol * abs(record):
+            return []
     if record != produced:
         return [f"{where}: {produced!r}, recorded {record!r}"]
     return []
+
+
+def _numbers(*values) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
 
 def test_differences_allow_added_keys_only():
@@ -120,13 +133,20 @@ def test_differences_allow_added_keys_only():
     assert differences(record, {"a": 1, "b": {"c": [1.5, {"d": "y"}]}}) == [
         "b.c[1].d: 'y', recorded 'x'"
     ]
+    # A tolerance admits numbers near the record's, never a changed string or flag.
+    near = {"a": 1, "b": {"c": [1.5 * (1 + 1e-7), {"d": "x"}]}}
+    assert differences(record, near) != [] and differences(record, near, rtol=1e-6) == []
+    assert differences(record, {"a": 1, "b": {"c": [1.5 * (1 + 1e-5), {"d": "x"}]}}, rtol=1e-6)
+    assert differences({"f": True}, {"f": False}, rtol=1.0) == ["f: False, recorded True"]
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_results_equal_the_record(case, tmp_path):
-    """Every recorded case reproduces its recorded outputs to the bit (added keys allowed)."""
+    """Every recorded case reproduces its recorded outputs to the bit (added keys allowed); the
+    MJX case's numbers to float32's rounding across CPUs."""
     record = json.loads((RECORD / f"{case}.json").read_text())
-    assert differences(record, produce(case, tmp_path / "run")) == []
+    rtol = FLOAT32_CASES.get(case, 0.0)
+    assert differences(record, produce(case, tmp_path / "run"), rtol=rtol) == []
 
 
 if __name__ == "__main__":
