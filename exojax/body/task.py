@@ -61,6 +61,10 @@ class ControlConfig:
     u_clamp_min: float = 0.0  # N m, the command's lower bound; 0: minus the torque limit
     u_clamp_max: float = 0.0  # N m, the command's upper bound; 0: the actuator's torque limit
     error_deadband: float = pid.EPSILON  # rad, |e| within it holds i_term (control_toolbox's)
+    # "ros2": pid_controller's reference_and_state_interfaces. ["position"]: the derivative term
+    # on the error's difference over the period; ["position", "velocity"]: on the velocity error,
+    # the reference's velocity (`Task.vref`) less the joint's measured velocity.
+    reference_and_state_interfaces: tuple[str, ...] = pid.POSITION
 
     @property
     def pid_law(self) -> pid.Law:
@@ -86,6 +90,26 @@ class Task:
     qvel0: np.ndarray  # (nv,)
     control: ControlConfig
     loop: control_loop.LoopConfig = control_loop.LoopConfig()
+    # (T', 6) rad/s, the reference's velocity at the samples of qref (T' >= T: a task cut short by
+    # replacing qref keeps reading its first T rows); what the velocity form of the ros2 law
+    # reads as v_ref. None only for a task built without one (the velocity form refuses it).
+    vref: np.ndarray | None = None
+
+    @property
+    def velocity_reference(self) -> np.ndarray:
+        """(T, 6) rad/s, the reference's velocity at the samples of qref (`vref`).
+
+        Raises:
+            ValueError: the task holds none, or fewer rows than its horizon.
+        """
+        if self.vref is None or len(self.vref) < self.steps:
+            raise ValueError("the task holds no reference velocity for its horizon")
+        return self.vref[: self.steps]
+
+    @property
+    def velocity_noise_on(self) -> bool:
+        """Whether the measurement noise table holds the velocity's columns too (`noise`)."""
+        return self.loop.velocity_noise_std > 0
 
     @property
     def dt(self) -> float:
@@ -103,8 +127,23 @@ class Task:
         return control_loop.control_updates(self.steps, self.loop.control_every)
 
     def noise(self, stream: int = control_loop.EVALUATION_STREAM) -> np.ndarray:
-        """The measurement noise (control_updates, 6) rad of `stream`; (0, 6) without noise."""
-        return control_loop.noise_table(self.loop, self.control_updates, stream)
+        """The measurement noise of `stream`: (control_updates, 6) rad of the angle; (0, 6)
+        without noise. With `[loop] velocity_noise_std`, (control_updates, 12): the angle's
+        (zeros where noise_std is 0) and then the velocity's, rad/s, each from its own table
+        (`control_loop.velocity_noise_table`), so the angle's numbers stay those of today."""
+        angle = control_loop.noise_table(self.loop, self.control_updates, stream)
+        if not self.velocity_noise_on:
+            return angle
+        if not len(angle):
+            angle = np.zeros((self.control_updates, 6))
+        velocity = control_loop.velocity_noise_table(self.loop, self.control_updates, stream)
+        return np.concatenate([angle, velocity], axis=1)
+
+    @property
+    def noise_shape(self) -> tuple[int, int]:
+        """The shape of `noise(stream)` for any stream."""
+        noisy = self.loop.noise_std > 0 or self.velocity_noise_on
+        return (self.control_updates if noisy else 0, 12 if self.velocity_noise_on else 6)
 
     @property
     def steps(self) -> int:
@@ -166,10 +205,13 @@ def make_task(
         cycle = closure.cycle
         gait_file.check_ranges(cycle, ranges, "the gait cycle closed on the model")
     qref = trajectory.reference_table(gait, cycle, mj_model.opt.timestep, steps)
+    # The velocity of the very reference tracked (the closed cycle's where gait.close corrects
+    # it: itself a table played by the same spline), at the same samples.
+    vref = trajectory.velocity_table(gait, cycle, mj_model.opt.timestep, steps)
     qpos0, qvel0 = addresses.initial_state(mj_model, qref[0])
     _check_clear_of_floor(mj_model, adr, qpos0)
     control = control or default_control_config()
-    return Task(mj_model, adr, qref, qpos0, qvel0, control, loop)
+    return Task(mj_model, adr, qref, qpos0, qvel0, control, loop, vref)
 
 
 def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: addresses.Addresses, qpos0) -> None:

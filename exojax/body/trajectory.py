@@ -83,12 +83,14 @@ def _periodic_spline(phase: np.ndarray, values: np.ndarray) -> CubicSpline:
     return CubicSpline(knots, closed, axis=0, bc_type="periodic")
 
 
-def cycle_angles(phase: np.ndarray, cycle: GaitCycle) -> np.ndarray:
+def cycle_angles(phase: np.ndarray, cycle: GaitCycle, nu: int = 0) -> np.ndarray:
     """Both legs' angles (rad) at gait phases: (len(phase), 6), hip_l knee_l ankle_l hip_r ...
 
     Args:
         phase: (T,) phases of the cycle, any real values (taken modulo 1).
         cycle: the tabulated cycle.
+        nu: the derivative's order in phase (0: the angles; 1: rad per cycle, the spline's own
+            derivative, exact: no finite difference).
     """
     phase = np.asarray(phase, dtype=float)
     start = cycle.phase[0]
@@ -99,9 +101,9 @@ def cycle_angles(phase: np.ndarray, cycle: GaitCycle) -> np.ndarray:
 
     if cycle.right is None:
         leg = _periodic_spline(cycle.phase, cycle.left)
-        return np.concatenate([leg(wrap(phase)), leg(wrap(phase - 0.5))], axis=-1)
+        return np.concatenate([leg(wrap(phase), nu), leg(wrap(phase - 0.5), nu)], axis=-1)
     both = _periodic_spline(cycle.phase, np.concatenate([cycle.left, cycle.right], axis=-1))
-    return both(wrap(phase))
+    return both(wrap(phase), nu)
 
 
 def reference(t: np.ndarray, cycle: GaitCycle, period: float) -> np.ndarray:
@@ -110,6 +112,12 @@ def reference(t: np.ndarray, cycle: GaitCycle, period: float) -> np.ndarray:
     The left leg strikes the heel at t = 0, and the cycle repeats every `period` seconds.
     """
     return cycle_angles(np.asarray(t, dtype=float) / period, cycle)
+
+
+def velocity(t: np.ndarray, cycle: GaitCycle, period: float) -> np.ndarray:
+    """The references' velocities (rad/s) at times t (s): (len(t), 6), d `reference` / dt, the
+    spline's derivative in phase over the period."""
+    return cycle_angles(np.asarray(t, dtype=float) / period, cycle, nu=1) / period
 
 
 def horizon_steps(gait: GaitConfig, dt: float) -> int:
@@ -122,3 +130,11 @@ def reference_table(
     """The reference sampled at every control step t_k = k dt: (steps, 6) rad."""
     steps = horizon_steps(gait, dt) if steps is None else steps
     return reference(np.arange(steps) * dt, cycle, gait.period)
+
+
+def velocity_table(
+    gait: GaitConfig, cycle: GaitCycle, dt: float, steps: int | None = None
+) -> np.ndarray:
+    """The reference's velocity at the samples of `reference_table`: (steps, 6) rad/s."""
+    steps = horizon_steps(gait, dt) if steps is None else steps
+    return velocity(np.arange(steps) * dt, cycle, gait.period)

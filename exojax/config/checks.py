@@ -400,6 +400,23 @@ def validate(config: Config) -> Config:
             "control.u_clamp_max must be 0 (the torque limit) or positive",
         ),
         (config.control.error_deadband >= 0, "control.error_deadband must not be negative"),
+        (
+            tuple(config.control.reference_and_state_interfaces) in pid.INTERFACES,
+            'control.reference_and_state_interfaces must be ["position"] or '
+            '["position", "velocity"]',
+        ),
+        (
+            tuple(config.control.reference_and_state_interfaces) == pid.POSITION
+            or config.control.law == "ros2",
+            'control.reference_and_state_interfaces = ["position", "velocity"] needs '
+            'control.law = "ros2" (the exojax law differentiates the angle\'s error)',
+        ),
+        (
+            config.loop.velocity_noise_std == 0
+            or tuple(config.control.reference_and_state_interfaces) == pid.POSITION_VELOCITY,
+            "loop.velocity_noise_std needs control.reference_and_state_interfaces = "
+            '["position", "velocity"] (no other law reads a velocity)',
+        ),
         *(
             # inf and NaN are refused by _finite_checks, first.
             (getattr(config.control, key) >= 0, f"control.{key} must be 0 (off) or positive")

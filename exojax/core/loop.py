@@ -18,9 +18,10 @@ Rates. The control period is `control_every * timestep`. The model's physics ste
 needs `timestep = 0.001` (this section's key, which sets the model's `opt.timestep`).
 
 Noise. Both engines read the same numbers: a table (T_control, 6) drawn on the host with NumPy's
-`Generator` from (noise_seed, stream), never from a global state. Tuning iteration k reads
-stream `tuning_stream(k)`, so a resumed run draws what an uninterrupted one did; evaluation and
-the final scoring read `EVALUATION_STREAM`.
+`Generator` from (noise_seed, stream), never from a global state; the measured velocity's
+(`velocity_noise_std`, read by the velocity form of the "ros2" law) from (noise_seed, stream, 1).
+Tuning iteration k reads stream `tuning_stream(k)`, so a resumed run draws what an uninterrupted
+one did; evaluation and the final scoring read `EVALUATION_STREAM`.
 """
 
 from __future__ import annotations
@@ -48,6 +49,9 @@ class LoopConfig:
     noise_std: float = 0.0  # rad, standard deviation of the angle's Gaussian noise; 0: none
     noise_seed: int = -1  # the noise's seed: required (0 or more) where noise_std > 0
     torque_rate_limit: float = 0.0  # N m/s, the most the command may change per second; 0: none
+    # rad/s, standard deviation of the measured velocity's Gaussian noise (the velocity form of
+    # the ros2 law reads it); 0: none. Not quantised (`exojax.core.pid.measure_velocity`).
+    velocity_noise_std: float = 0.0
 
     @property
     def resolution(self) -> float:
@@ -81,6 +85,16 @@ def noise_table(loop: LoopConfig, updates: int, stream: int, joints: int = 6) ->
     return rng.normal(0.0, loop.noise_std, (updates, joints))
 
 
+def velocity_noise_table(loop: LoopConfig, updates: int, stream: int, joints: int = 6):
+    """The measured velocity's noise (updates, joints) rad/s of one stream; (0, joints) where
+    none. Its own generator, (noise_seed, stream, 1), so the angle's table of the same stream
+    (`noise_table`, (noise_seed, stream)) is the one it was without it."""
+    if loop.velocity_noise_std == 0:
+        return np.zeros((0, joints))
+    rng = np.random.default_rng((loop.noise_seed, stream, 1))
+    return rng.normal(0.0, loop.velocity_noise_std, (updates, joints))
+
+
 def checks(loop: LoopConfig) -> list[tuple[bool, str]]:
     """(ok, one-line message) for every value of `[loop]` a run cannot use."""
     return [
@@ -95,6 +109,11 @@ def checks(loop: LoopConfig) -> list[tuple[bool, str]]:
         (
             loop.noise_std == 0 or loop.noise_seed >= 0,
             "loop.noise_std needs loop.noise_seed (an integer, 0 or more)",
+        ),
+        (loop.velocity_noise_std >= 0, "loop.velocity_noise_std must not be negative"),
+        (
+            loop.velocity_noise_std == 0 or loop.noise_seed >= 0,
+            "loop.velocity_noise_std needs loop.noise_seed (an integer, 0 or more)",
         ),
         (loop.torque_rate_limit >= 0, "loop.torque_rate_limit must be 0 (none) or positive"),
     ]

@@ -23,6 +23,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 LAWS = ("exojax", "ros2")
+# pid_controller's `reference_and_state_interfaces` (ros2_controllers 6.9.0, commit
+# 94e74de35f9d04f313aca8f29df66c3a76004aa7, pid_controller/src/pid_controller.yaml and .cpp): the
+# angle alone, the derivative term on the difference of the error; or the angle and its velocity,
+# the derivative term on the velocity error (`ros2_step`'s error_dot).
+POSITION = ("position",)
+POSITION_VELOCITY = ("position", "velocity")
+INTERFACES = (POSITION, POSITION_VELOCITY)
 # control_toolbox's anti-windup strategies, by their parameter's spelling (`antiwindup_strategy`);
 # the index is the code the native loop reads.
 ANTIWINDUP = ("none", "conditional_integration", "back_calculation")
@@ -95,6 +102,14 @@ def measure(q, noise, resolution: float, xp=np):
     return y
 
 
+def measure_velocity(qdot, noise):
+    """The velocity state interface's reading of the joint's velocity qdot (..., n) rad/s: qdot
+    plus noise (None: none). Not quantised: an assumption, that the drive reports a velocity of
+    its own (a filtered or observed estimate) finer than one encoder count per period, rather
+    than the counts' difference (docs/hardware-loop.md)."""
+    return qdot if noise is None else qdot + noise
+
+
 class HoldState(NamedTuple):
     held: Any  # (..., n) the command at the motor now, N m (held between updates)
     pending: Any  # (..., d, n) commands computed and not yet applied, oldest first
@@ -131,6 +146,9 @@ def actuate(state: HoldState, u, delay: int, rate_step: float, xp=np):
 #
 #   d_error   = (e - e_last) / dt;  e_last = e          (e_last = 0 after a reset: the first
 #                                                        update kicks by Kd e / dt)
+#   or, `compute_command(error, error_dot, dt)`, which pid_controller calls where its reference
+#   and state interfaces are ["position", "velocity"] (`Law.velocity`):
+#   d_error   = error_dot = v_ref - v                  (e_last is left as it is: not read)
 #   u_unsat   = Kp e + i_term + Kd d_error              (i_term: the state BEFORE this update)
 #   u         = clamp(u_unsat, u_min, u_max)            (u_clamp_min/max)
 #   unless |e| <= error_deadband (then i_term holds):
@@ -156,6 +174,9 @@ class Law(NamedTuple):
     u_clamp_min: float = 0.0  # N m; 0: minus the actuator's torque limit
     u_clamp_max: float = 0.0  # N m; 0: the actuator's torque limit
     error_deadband: float = EPSILON  # rad: |e| within it does not integrate
+    # "ros2": the derivative term on the velocity error v_ref - v (pid_controller's interfaces
+    # ["position", "velocity"]) instead of the error's difference over the period.
+    velocity: bool = False
 
     @property
     def antiwindup_code(self) -> int:
@@ -175,6 +196,7 @@ def law_of(control) -> Law:
         u_clamp_min=control.u_clamp_min,
         u_clamp_max=control.u_clamp_max,
         error_deadband=control.error_deadband,
+        velocity=tuple(control.reference_and_state_interfaces) == POSITION_VELOCITY,
     )
 
 
@@ -204,23 +226,33 @@ def init_law(law: Law, error, xp=np) -> PIDState:
     return PIDState(integral=zeros, derivative=zeros, error=zeros)
 
 
-def update(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np):
-    """One controller update of `law`: `step` for "exojax", `ros2_step` for "ros2"."""
+def update(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np, error_dot=None):
+    """One controller update of `law`: `step` for "exojax", `ros2_step` for "ros2" (error_dot
+    (..., n) rad/s, v_ref - v, read where `law.velocity`)."""
     if law.name == "exojax":
         return step(state, error, gains, limit, dt, law.derivative_tau, xp)
-    return ros2_step(law, state, error, gains, limit, dt, xp)
+    return ros2_step(law, state, error, gains, limit, dt, xp, error_dot)
 
 
-def ros2_step(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np):
+def ros2_step(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np, error_dot=None):
     """One update of control_toolbox's Pid (the equations above), e = q_ref - y (..., n).
 
-    The state: `integral` is i_term (N m), `derivative` the raw d_error, `error` e_last.
+    The state: `integral` is i_term (N m), `derivative` the d_error used, `error` e_last (left
+    as it is where `law.velocity`: `compute_command(error, error_dot, dt)` does not set it).
+
+    Args:
+        error_dot: (..., n) rad/s, v_ref - v: the derivative term's error where `law.velocity`.
 
     Returns:
         (u, state): the clamped command (..., n) and the new state.
     """
     kp, ki, kd = gains[..., 0], gains[..., 1], gains[..., 2]
-    d_error = (error - state.error) / dt
+    if law.velocity:
+        if error_dot is None:
+            raise ValueError("the velocity form of the ros2 law needs error_dot")
+        d_error, error_last = error_dot, state.error
+    else:
+        d_error, error_last = (error - state.error) / dt, error
     unsaturated = kp * error + state.integral + kd * d_error
     u_min, u_max = u_bounds(law, limit, xp)
     u = xp.clip(unsaturated, u_min, u_max)
@@ -236,4 +268,4 @@ def ros2_step(law: Law, state: PIDState, error, gains, limit, dt: float, xp=np):
         i_term = i_term + dt * ki * error
     i_term = xp.where(xp.abs(error) <= law.error_deadband, state.integral, i_term)
     i_term = xp.clip(i_term, law.i_clamp_min, law.i_clamp_max)
-    return u, PIDState(integral=i_term, derivative=d_error, error=error)
+    return u, PIDState(integral=i_term, derivative=d_error, error=error_last)

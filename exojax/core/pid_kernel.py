@@ -1,6 +1,6 @@
 """The PID law and the ITAE sum compiled by numba to run inside mj_step (the C engine's native
 loop, `exojax.engines.mujoco.native`): the per-simulation userdata layout, the shared table,
-the loop body, and the callback that hands it the mjData's qpos, ctrl and userdata.
+the loop body, and the callback that hands it the mjData's qpos, qvel, ctrl and userdata.
 
 Everything the loop body reads is defined in this file, so that numba's on-disk cache of it,
 which a change of this file invalidates, never outlives the layout it was compiled for. It sits
@@ -26,7 +26,7 @@ MAX_DELAY = 16  # control periods at most in the delay line ([loop] delay_period
 MARKER, TABLE, STEP, DIVERGED = 0, 1, 2, 3
 GAINS = 4  # (MAX_JOINTS, 3) Kp, Ki, Kd
 INTEGRAL = GAINS + 3 * MAX_JOINTS
-DERIVATIVE = INTEGRAL + MAX_JOINTS
+DERIVATIVE = INTEGRAL + MAX_JOINTS  # the d_error used ("ros2"), the filtered one ("exojax")
 ERROR = DERIVATIVE + MAX_JOINTS  # the previous update's (measured) error
 ITAE = ERROR + MAX_JOINTS
 ABS_PREV = ITAE + MAX_JOINTS  # the previous sample's |e| (true angle)
@@ -39,12 +39,14 @@ USERDATA_SIZE = AT_LIMIT_STEPS + MAX_JOINTS
 MARKER_VALUE = 7_355_608.0
 
 # Shared table layout: a header, then (j,) qpos addresses, actuator ids, limits, the reference
-# (R, j), the measurement noise (N, j).
-HEADER = 22  # njoint, nref, dt, alpha, max_error, nqpos, nctrl,
+# (R, j), the measurement noise (N, j); then (j,) qvel addresses, the reference's velocity (R, j)
+# where the law reads it (else none) and the velocity's noise (Nv, j).
+HEADER = 25  # njoint, nref, dt, alpha, max_error, nqpos, nctrl,
 #              control_every, delay, resolution, rate_step, nnoise, control_dt,
 #              law (0 exojax, 1 ros2), antiwindup (pid.ANTIWINDUP's index),
 #              tracking_time_constant, i_min, i_max, u_clamp_min, u_clamp_max, error_deadband,
-#              at_limit (the share of u_max at which a command counts as at the limit)
+#              at_limit (the share of u_max at which a command counts as at the limit),
+#              velocity (1: "ros2"'s velocity form), nqvel, nvnoise
 LAW_CODES = ("exojax", "ros2")
 EPSILON = float(np.finfo(float).eps)  # control_toolbox's is_zero tolerance
 
@@ -75,13 +77,21 @@ class Loop(NamedTuple):
     u_clamp_min: float = 0.0  # N m; 0: minus the torque limit
     u_clamp_max: float = 0.0  # N m; 0: the torque limit
     error_deadband: float = EPSILON  # rad
+    # The velocity form of "ros2" (pid.Law.velocity): d_error = vref - (qvel + velocity_noise)
+    # at the joints' dofs; e_last is left as it is.
+    velocity: bool = False
+    qvel: np.ndarray | None = None  # (j,) int qvel address of each controlled joint's dof
+    vref: np.ndarray | None = None  # (R, j) rad/s, the reference's velocity, rows as qref's
+    velocity_noise: np.ndarray | None = None  # (Nv, j) rad/s, added to the velocity at update n
 
 
 # Filled in by _compile_kernel, where numba is imported: the loop body below refers to them.
 _carray = _as_f64_pointer = None
 
 
-def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no cover (native)
+def _control_step(
+    qpos_address, qvel_address, ctrl_address, userdata_address
+):  # pragma: no cover (native)
     ud = _carray(_as_f64_pointer(userdata_address), (USERDATA_SIZE,))
     if ud[MARKER] != MARKER_VALUE:
         return
@@ -93,8 +103,12 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
     ros2, antiwindup, t_t_set = head[13] != 0.0, int(head[14]), head[15]
     i_min, i_max, u_clamp_min, u_clamp_max = head[16], head[17], head[18], head[19]
     deadband, at_limit = head[20], head[21]
-    table = _carray(_as_f64_pointer(np.int64(ud[TABLE])), (HEADER + 3 * n + (nref + nnoise) * n,))
+    velocity, nvnoise = head[22] != 0.0, int(head[24])
+    nvref = nref if velocity else 0
+    size = HEADER + 4 * n + (nref + nnoise + nvref + nvnoise) * n
+    table = _carray(_as_f64_pointer(np.int64(ud[TABLE])), (size,))
     qpos = _carray(_as_f64_pointer(qpos_address), (int(head[5]),))
+    qvel = _carray(_as_f64_pointer(qvel_address), (int(head[23]),))
     ctrl = _carray(_as_f64_pointer(ctrl_address), (int(head[6]),))
     if ud[DIVERGED] != 0.0:
         # Diverged at the previous step: NaN makes the engine warn, and the rollout stops it.
@@ -107,6 +121,9 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
     update = k % every == 0
     m = k // every  # this (or the last) controller update
     noise_row = HEADER + 3 * n + nref * n + min(m, nnoise - 1) * n
+    qvel_adr = HEADER + 3 * n + (nref + nnoise) * n
+    vref_row = qvel_adr + n + min(k, nref - 1) * n
+    vnoise_row = qvel_adr + n + nvref * n + min(m, nvnoise - 1) * n
     slot = PENDING + (m % delay) * MAX_JOINTS if delay > 0 else 0
     bad = False
     for j in range(n):
@@ -129,7 +146,13 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
                 ud[DERIVATIVE + j] = 0.0
             kp, ki, kd = ud[GAINS + 3 * j], ud[GAINS + 3 * j + 1], ud[GAINS + 3 * j + 2]
             if ros2:  # pid.ros2_step, operation for operation
-                d_error = (measured - ud[ERROR + j]) / control_dt
+                if velocity:  # pid.measure_velocity: the dof's velocity plus its noise
+                    v = qvel[int(table[qvel_adr + j])]
+                    if nvnoise > 0:
+                        v = v + table[vnoise_row + j]
+                    d_error = table[vref_row + j] - v
+                else:
+                    d_error = (measured - ud[ERROR + j]) / control_dt
                 i_term = ud[INTEGRAL + j]
                 unsaturated = kp * measured + i_term + kd * d_error
                 u_min = -limit if u_clamp_min == 0.0 else u_clamp_min
@@ -173,7 +196,8 @@ def _control_step(qpos_address, ctrl_address, userdata_address):  # pragma: no c
                 if not ((unsaturated != u) and (measured * unsaturated > 0)):
                     ud[INTEGRAL + j] = integral
                 ud[DERIVATIVE + j] = derivative
-            ud[ERROR + j] = measured
+            if not (ros2 and velocity):  # compute_command(e, e_dot, dt) leaves e_last
+                ud[ERROR + j] = measured
             if not np.isfinite(u):
                 bad = True
                 u = 0.0
@@ -229,7 +253,7 @@ _MEMBER_PAIRS = {"qpos": "qvel", "ctrl": "qfrc_applied", "userdata": "sensordata
 
 
 def _struct_offsets(mj_data: mujoco.MjData) -> dict:
-    """Byte offsets in the mjData struct of the pointer members qpos, ctrl and userdata.
+    """Byte offsets in the mjData struct of the pointer members qpos, qvel, ctrl and userdata.
 
     Each is where the struct holds its array's address followed by the next member's. The scan
     stops once all are found, so it reads only the struct's own words (these members precede
@@ -251,6 +275,8 @@ def _struct_offsets(mj_data: mujoco.MjData) -> dict:
     if not all(len(v) == 1 for v in found.values()):
         raise RuntimeError(f"mjData members not found exactly once: {found}")
     offsets = {n: v[0] for n, v in found.items()}
+    # qvel is the member after qpos: the word the qpos pair was found with holds its address.
+    offsets = {"qpos": offsets["qpos"], "qvel": offsets["qpos"] + 8, **offsets}
     if list(offsets.values()) != sorted(offsets.values()):
         raise RuntimeError(f"mjData members out of the header's order: {offsets}")
     return offsets
@@ -285,8 +311,8 @@ _OTHER_XML = """
 
 @functools.cache
 def mjdata_offsets() -> dict:
-    """{member: byte offset} of qpos, ctrl and userdata in the mjData struct, found on two probe
-    models of different sizes (with every neighbouring array non-empty) and checked equal."""
+    """{member: byte offset} of qpos, qvel, ctrl and userdata in the mjData struct, found on two
+    probe models of different sizes (with every neighbouring array non-empty) and checked equal."""
     probe = mujoco.MjModel.from_xml_string(PROBE_XML.format(size=USERDATA_SIZE))
     offsets = _struct_offsets(mujoco.MjData(probe))
     other = mujoco.MjModel.from_xml_string(_OTHER_XML)
@@ -305,7 +331,9 @@ def callbacks():
     kernel = _compile_kernel()
     offsets = mjdata_offsets()
     words = offsets["userdata"] // 8 + 1
-    qpos_word, ctrl_word, userdata_word = (offsets[n] // 8 for n in ("qpos", "ctrl", "userdata"))
+    qpos_word, qvel_word, ctrl_word, userdata_word = (
+        offsets[n] // 8 for n in ("qpos", "qvel", "ctrl", "userdata")
+    )
 
     @intrinsic
     def as_i64_pointer(typingctx, address):
@@ -319,7 +347,7 @@ def callbacks():
     @cfunc(types.void(types.voidptr, types.voidptr))
     def control(m, d):  # pragma: no cover (native)
         struct = carray(as_i64_pointer(d), (words,))
-        kernel(struct[qpos_word], struct[ctrl_word], struct[userdata_word])
+        kernel(struct[qpos_word], struct[qvel_word], struct[ctrl_word], struct[userdata_word])
 
     @cfunc(types.void(types.voidptr))
     def quiet(message):  # pragma: no cover (native)
@@ -329,8 +357,9 @@ def callbacks():
 
 
 def table(loop: Loop) -> np.ndarray:
-    """The shared table (HEADER + 3 j + (R + N) j,) of `loop`: header, addresses, limits, the
-    reference, the noise.
+    """The shared table (HEADER + 4 j + (R + N + Rv + Nv) j,) of `loop`: header, addresses,
+    limits, the reference, the noise; the qvel addresses, the reference's velocity (Rv = R under
+    the velocity form, else 0) and the velocity's noise.
 
     Raises:
         ValueError: the loop has no joint, more than MAX_JOINTS, qref is not (R, j), noise is
@@ -345,6 +374,17 @@ def table(loop: Loop) -> np.ndarray:
         raise ValueError(f"the noise must be (N, {n}), got {noise.shape}")
     if loop.control_every < 1 or not 0 <= loop.delay <= MAX_DELAY:
         raise ValueError(f"control_every >= 1 and delay within [0, {MAX_DELAY}] are required")
+    velocity = loop.law == "ros2" and loop.velocity
+    qvel = np.zeros(n) if loop.qvel is None else np.asarray(loop.qvel, dtype=float)
+    if velocity and (loop.qvel is None or loop.vref is None or len(qvel) != n):
+        raise ValueError("the velocity form needs the joints' qvel addresses and vref (R, j)")
+    vref = np.zeros((0, n)) if not velocity else np.asarray(loop.vref, dtype=float)
+    if vref.shape not in ((0, n), qref.shape):
+        raise ValueError(f"vref must be {qref.shape}, as qref, got {vref.shape}")
+    vnoise = np.zeros((0, n)) if loop.velocity_noise is None else loop.velocity_noise
+    vnoise = np.asarray(vnoise, dtype=float) if velocity else np.zeros((0, n))
+    if vnoise.ndim != 2 or vnoise.shape[1] != n:
+        raise ValueError(f"the velocity noise must be (Nv, {n}), got {vnoise.shape}")
     control_dt = loop.control_every * loop.dt
     alpha = control_dt / (loop.derivative_tau + control_dt)
     head = [
@@ -372,8 +412,12 @@ def table(loop: Loop) -> np.ndarray:
         # Read from the table, not baked into the compiled body: numba's cache of this file
         # would not see a change of exojax.core.metrics.
         metrics.AT_LIMIT,
+        float(velocity),
+        int(qvel.max()) + 1 if velocity else 0,
+        len(vnoise),
     ]
     parts = [head, loop.qpos, loop.actuator, loop.limit, qref.ravel(), noise.ravel()]
+    parts += [qvel, vref.ravel(), vnoise.ravel()]
     return np.ascontiguousarray(np.concatenate([np.asarray(p, dtype=float) for p in parts]))
 
 

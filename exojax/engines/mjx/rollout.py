@@ -32,9 +32,13 @@ class Device(NamedTuple):
     data0: mjx.Data
     qref: jax.Array  # (T, 6)
     limit: jax.Array  # (6,)
-    # (control_updates, 6) rad, the measurement noise; (0, 6) without noise. An argument, not a
-    # constant: a tune replaces it every iteration (`with_noise`) with no new program.
+    # The measurement noise (`Task.noise_shape`: (control_updates, 6) rad, the angle's, then the
+    # velocity's rad/s where it is noisy; (0, 6) without noise). An argument, not a constant: a
+    # tune replaces it every iteration (`with_noise`) with no new program.
     noise: jax.Array
+    # (T, 6) rad/s, the reference's velocity, where the law reads it (the ros2 law's velocity
+    # form); (0, 6) else, so that the other laws' programs read nothing new.
+    vref: jax.Array
 
 
 def with_noise(device: Device, noise) -> Device:
@@ -124,6 +128,7 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
         jnp.asarray(task.qref),
         jnp.asarray(task.adr.torque_limit),
         jnp.asarray(task.noise()),
+        jnp.asarray(task.velocity_reference if task.control.pid_law.velocity else np.zeros((0, 6))),
     )
 
 
@@ -152,6 +157,7 @@ def make_rollout(
     precision while tracing (`jax.default_matmul_precision`); "default" leaves it to XLA.
     """
     qpos_adr = np.asarray(task.adr.qpos)
+    qvel_adr = np.asarray(task.adr.qvel)
     act_adr = np.asarray(task.adr.actuator)
     dt, control, loop = task.dt, task.control, task.loop
     every, delay, resolution = loop.control_every, loop.delay_periods, loop.resolution
@@ -159,6 +165,7 @@ def make_rollout(
     law = control.pid_law
     rate_step = loop.torque_rate_limit * control_dt
     noisy = loop.noise_std > 0
+    velocity_noisy = task.velocity_noise_on
     # The steps at the torque limit are counted only where a floor reads them: the program
     # without the floor stays the one it was.
     max_fraction = control.max_limit_fraction
@@ -170,15 +177,24 @@ def make_rollout(
             return _rollout(device, gains)
 
     def _measured_error(device: Device, qref, q, k):
-        noise = device.noise[k // every] if noisy else None
+        noise = device.noise[k // every, :6] if noisy else None
         return qref - pid.measure(q, noise, resolution, jnp)
+
+    def _velocity_error(device: Device, qvel, k):
+        """v_ref - v of the velocity form (pid.measure_velocity); None for the other laws."""
+        if not law.velocity:
+            return None
+        noise = device.noise[k // every, 6:] if velocity_noisy else None
+        return device.vref[k] - pid.measure_velocity(qvel[qvel_adr], noise)
 
     def _rollout(device: Device, gains):
         per_act = pid.per_actuator(jnp.asarray(gains), jnp)
 
-        def update(state, hold, measured):
+        def update(state, hold, measured, error_dot):
             """A controller update: the law, then the delay line and the rate limit."""
-            u, state = pid.update(law, state, measured, per_act, device.limit, control_dt, jnp)
+            u, state = pid.update(
+                law, state, measured, per_act, device.limit, control_dt, jnp, error_dot
+            )
             finite = jnp.isfinite(u)
             _, hold = pid.actuate(hold, jnp.where(finite, u, 0.0), delay, rate_step, jnp)
             return state, hold, ~finite.all()
@@ -191,7 +207,12 @@ def make_rollout(
             error = qref - q
             abs_e = jnp.abs(error)
             itae = itae + metrics.itae_increment(t_prev, abs_prev, t, abs_e, dt)
-            new_state, new_hold, bad = update(state, hold, _measured_error(device, qref, q, k))
+            new_state, new_hold, bad = update(
+                state,
+                hold,
+                _measured_error(device, qref, q, k),
+                _velocity_error(device, data.qvel, k),
+            )
             if every == 1:
                 state, hold = new_state, new_hold
             else:  # between updates the law's state and the held command stay as they are
@@ -203,8 +224,10 @@ def make_rollout(
             diverged = diverged | bad | ~(abs_e <= control.max_error).all()
             u = hold.held
             effort = effort + metrics.effort_increment(u, device.limit, dt)
+            # q and its velocity are the sample's, before the step (as the C engine's traces).
+            dq = data.qvel[qvel_adr]
             data = mjx.step(device.mjx_model, data.replace(ctrl=data.ctrl.at[act_adr].set(u)))
-            out = (q, u, data.actuator_force[act_adr]) if record else None
+            out = (q, u, data.actuator_force[act_adr], dq) if record else None
             new = (data, state, hold, itae, effort, abs_e, t, diverged)
             if counted:  # int32: exact to 2^31 steps, where float32 would stop at 2^24
                 at_limit = carry[8] + metrics.at_limit(u, device.limit).astype(jnp.int32)
@@ -255,7 +278,7 @@ def evaluate(task: Task, gains, device: Device | None = None) -> np.ndarray:
 def traces(task: Task, gains, device: Device | None = None) -> dict:
     """Full traces of one gain set (K, 3), K = 3 or 6, in the C-engine rollout's format."""
     device = put(task) if device is None else device
-    score, (q, u, tau, effort, *counts) = jax.jit(make_rollout(task, record=True))(
+    score, (q, u, tau, dq, effort, *counts) = jax.jit(make_rollout(task, record=True))(
         device, jnp.asarray(gains)
     )
     # Where a floor counts them, the steps at the torque limit per joint (6,).
@@ -265,6 +288,8 @@ def traces(task: Task, gains, device: Device | None = None) -> dict:
         "t": task.times,
         "qref": task.qref.copy(),
         "q": np.asarray(q, dtype=float),
+        "dq": np.asarray(dq, dtype=float),
+        "vref": task.velocity_reference.copy(),
         "ctrl": np.asarray(u, dtype=float),
         "tau": np.asarray(tau, dtype=float),
         "itae": np.asarray(score, dtype=float),

@@ -36,12 +36,14 @@ threads; each simulation's userdata holds its address (an integer below 2^53, ex
 float64). `mjcb_control` is process-global: it is installed for the call and the previous one
 restored after, and the callback leaves any mjData without exojax's marker in its userdata alone.
 
-Struct offsets. The callback reads `d->qpos`, `d->ctrl` and `d->userdata` from the mjData it is
-given. Their offsets in the struct are found at run time, not written down: each member is where
-the struct's words (from `MjData._address`) hold its array's address followed by the next
-member's, exactly once, in the header's order, at the same offsets for two models of different
-sizes; then the compiled loop runs on a probe model and must match the NumPy law bit for bit,
-on the ideal loop and on one with every part of the loop around the law switched on.
+Struct offsets. The callback reads `d->qpos`, `d->qvel`, `d->ctrl` and `d->userdata` from the
+mjData it is given. Their offsets in the struct are found at run time, not written down: each
+member is where the struct's words (from `MjData._address`) hold its array's address followed by
+the next member's, exactly once, in the header's order, at the same offsets for two models of
+different sizes (qvel is the word after qpos, which the qpos pair itself matched); then the
+compiled loop runs on a probe model and must match the NumPy law bit for bit, on the ideal loop,
+on one with every part of the loop around the law switched on, and on the ros2 law's velocity
+form (the velocity read through `d->qvel`).
 The callback that bakes the offsets in is compiled once a process (about half a second); the
 loop body it calls (`exojax.core.pid_kernel`) is compiled once and cached on disk by numba. A
 `Batch` used from several Python threads at once would race on the global callback: one call
@@ -103,7 +105,12 @@ def _probe_loops(dt: float):
     # probe's gains saturate it), then conditionally integrating on the robot's loop.
     ros2 = ideal._replace(law="ros2", antiwindup=2, i_min=-0.5, i_max=0.5, u_clamp_max=2.0)
     ros2_robot = robot._replace(law="ros2", antiwindup=1, u_clamp_min=-0.8)
-    return ideal, robot, ros2, ros2_robot
+    # The velocity form: the dofs' velocities against a reference velocity, with their noise.
+    vnoise = np.random.default_rng(1).normal(0.0, 0.05, (10, 2))
+    velocity = ros2_robot._replace(
+        velocity=True, qvel=np.array([0, 1]), vref=np.array([[0.4, -0.1]]), velocity_noise=vnoise
+    )
+    return ideal, robot, ros2, ros2_robot, velocity
 
 
 def law_of(loop: Loop):
@@ -120,10 +127,11 @@ def law_of(loop: Loop):
         u_clamp_min=loop.u_clamp_min,
         u_clamp_max=loop.u_clamp_max,
         error_deadband=loop.error_deadband,
+        velocity=loop.velocity,
     )
 
 
-def _reference_step(loop: Loop, k: int, q, gains, memory: dict):
+def _reference_step(loop: Loop, k: int, q, qvel, gains, memory: dict):
     """Step k of `loop` by exojax.core.pid, the law's NumPy statement: the command at the motor."""
     from exojax.core import metrics, pid  # noqa: PLC0415
 
@@ -144,10 +152,16 @@ def _reference_step(loop: Loop, k: int, q, gains, memory: dict):
         noise = None if loop.noise is None else loop.noise[m]
         measured = loop.qref[0] - pid.measure(q, noise, loop.resolution)
         law = law_of(loop)
+        error_dot = None
+        if law.velocity:
+            vnoise = None if loop.velocity_noise is None else loop.velocity_noise[m]
+            error_dot = loop.vref[0] - pid.measure_velocity(qvel[loop.qvel], vnoise)
         if k == 0:
             memory["pid"] = pid.init_law(law, measured)
         control_dt = loop.control_every * loop.dt
-        u, memory["pid"] = pid.update(law, memory["pid"], measured, gains, loop.limit, control_dt)
+        u, memory["pid"] = pid.update(
+            law, memory["pid"], measured, gains, loop.limit, control_dt, error_dot=error_dot
+        )
         rate_step = loop.torque_rate_limit * control_dt
         _, memory["hold"] = pid.actuate(memory["hold"], u, loop.delay, rate_step)
     held = memory["hold"].held
@@ -169,7 +183,7 @@ def _probe(callback) -> None:
         mujoco.set_mjcb_control(callback)
         try:
             for k in range(20):
-                u = _reference_step(loop, k, d.qpos[loop.qpos].copy(), gains, memory)
+                u = _reference_step(loop, k, d.qpos[loop.qpos].copy(), d.qvel.copy(), gains, memory)
                 mujoco.mj_step(m, d)
                 if not np.array_equal(d.ctrl, u):
                     raise RuntimeError(f"native control {d.ctrl} != the NumPy law's {u} at {k}")

@@ -65,7 +65,7 @@ def _run(
 ):
     """Simulation i on tasks[scenario[i]] (scenario None: every simulation on tasks[0]).
 
-    noise: one table (control_updates, 6) per task, or None for each task's evaluation stream.
+    noise: one table (`Task.noise_shape`) per task, or None for each task's evaluation stream.
     replay: with `record`, the state after each step as well (`feet.REPLAY_FIELDS`, for the
         loading traces): on the built-in model 120 of the 140 numbers recorded a simulation a
         step, so a caller that reads only q, ctrl and tau leaves it out.
@@ -79,7 +79,7 @@ def _run(
     noise = [np.asarray(n, float) for n in noise]
     for t, table in zip(tasks, noise, strict=True):
         # A table of another stream has the evaluation stream's shape; none where it has none.
-        expected = (t.control_updates if t.loop.noise_std > 0 else 0, 6)
+        expected = t.noise_shape
         if table.shape != expected:
             raise ValueError(f"noise must be {expected} for this task, got {table.shape}")
     if _use_native(tasks, native_loop):
@@ -93,10 +93,22 @@ def _which(scenario, n: int) -> np.ndarray:
     return np.zeros(n, dtype=int) if scenario is None else np.asarray(scenario, dtype=int)
 
 
+def split_noise(task: Task, noise):
+    """(angle's, velocity's) noise of a table of `task.noise_shape` (`Task.noise`); each None
+    where the table has none (the angle's where only the velocity is noisy: zeros added)."""
+    if noise is None or not np.shape(noise)[-2]:
+        return None, None
+    if not task.velocity_noise_on:
+        return noise, None
+    return noise[..., :6], noise[..., 6:]
+
+
 def native_loop_of(task: Task, noise: np.ndarray | None = None) -> native.Loop:
     """The task's six joints, limits, reference, filter and loop, as the native loop reads them;
-    `noise` (control_updates, 6) rad, None for none."""
+    `noise` (`Task.noise_shape`), None for none."""
     adr, loop = task.adr, task.loop
+    angle, velocity = split_noise(task, noise)
+    law = task.control.pid_law
     return native.Loop(
         qpos=adr.qpos,
         actuator=adr.actuator,
@@ -109,8 +121,14 @@ def native_loop_of(task: Task, noise: np.ndarray | None = None) -> native.Loop:
         delay=loop.delay_periods,
         resolution=loop.resolution,
         torque_rate_limit=loop.torque_rate_limit,
-        noise=noise,
-        **native_law_fields(task.control.pid_law),
+        noise=angle,
+        **native_law_fields(law),
+        # The velocity form's: the joints' dofs, the reference's velocity and the velocity's noise.
+        **(
+            {"qvel": adr.qvel, "vref": task.velocity_reference, "velocity_noise": velocity}
+            if law.velocity
+            else {}
+        ),
     )
 
 
@@ -125,6 +143,7 @@ def native_law_fields(law: pid.Law) -> dict:
         "u_clamp_min": law.u_clamp_min,
         "u_clamp_max": law.u_clamp_max,
         "error_deadband": law.error_deadband,
+        "velocity": law.velocity,
     }
 
 
@@ -144,6 +163,9 @@ def _run_native(tasks, scenario, gains, nthread: int, record: bool, noise, repla
     # The state after each step, for the loading traces' replay (`feet.replay`).
     replay = record and replay
     fields += tuple(f for f in feet.REPLAY_FIELDS if f not in fields) if replay else ()
+    # The joints' velocities ("dq"), where the replay records them anyway or the law reads them.
+    with_dq = record and ("qvel" in fields or tasks[0].control.pid_law.velocity)
+    fields += ("qvel",) if with_dq and "qvel" not in fields else ()
     per_act = pid.per_actuator(gains)
     if scenario is None:
         (task,) = tasks
@@ -185,6 +207,10 @@ def _run_native(tasks, scenario, gains, nthread: int, record: bool, noise, repla
             "effort": out.effort,
             "at_limit": out.at_limit,
         }
+        if with_dq:
+            qvel0 = np.stack([t.qvel0 for t in tasks])[_which(scenario, len(gains))]
+            dq = np.concatenate([qvel0[:, None], out.records["qvel"][:, :-1]], 1)
+            rec["dq"] = dq[..., adr.qvel].swapaxes(0, 1)
         if replay:
             rec["replay"] = {f: out.records[f].swapaxes(0, 1) for f in feet.REPLAY_FIELDS}
     return score, rec
@@ -209,17 +235,21 @@ def _run_numpy(tasks, scenario, gains, nthread: int, record: bool, noise, replay
     qvel[:] = np.stack([t.qvel0 for t in tasks])[which]
     act[:] = 0.0
     qref = np.stack([t.qref for t in tasks])  # (S, T, 6); simulation i reads row which[i]
+    # The velocity form's reference velocity, (S, T, 6) as qref.
+    vref = np.stack([t.velocity_reference for t in tasks]) if law.velocity else None
     limit = np.stack([t.adr.torque_limit for t in tasks])[which]  # (n, 6)
     per_act = pid.per_actuator(gains)
     error = qref[which, 0] - qpos[:, adr.qpos]
     hold = pid.hold_init(error.shape, loop.delay_periods)
     itae, effort, at_limit = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
-    noise = np.stack(noise)  # (S, updates, 6); simulation i reads row which[i]
+    # (S, updates, 6) of the angle, and of the velocity where noisy; simulation i reads row
+    # which[i].
+    angle_noise, velocity_noise = split_noise(task, np.stack(noise))
     abs_prev, t_prev = np.abs(error), 0.0
     diverged = np.zeros(n, dtype=bool)
     warnings = sims.warning[..., 1]  # (n, mjNWARNING) counts, live
     warned_before = warnings.sum(axis=-1)
-    rec = {k: np.zeros((task.steps, n, 6)) for k in ("q", "ctrl", "tau")} if record else None
+    rec = {k: np.zeros((task.steps, n, 6)) for k in ("q", "dq", "ctrl", "tau")} if record else None
     replayed = {}
     if record:
         rec["solver_niter"] = np.zeros((task.steps, n), dtype=int)
@@ -244,11 +274,19 @@ def _run_numpy(tasks, scenario, gains, nthread: int, record: bool, noise, replay
             if k % loop.control_every == 0:  # a controller update; else the command is held
                 m = k // loop.control_every
                 measured = qref[which, k] - pid.measure(
-                    q, noise[which, m] if noise.shape[1] else None, loop.resolution
+                    q, None if angle_noise is None else angle_noise[which, m], loop.resolution
                 )
+                error_dot = None
+                if law.velocity:
+                    error_dot = vref[which, k] - pid.measure_velocity(
+                        qvel[:, adr.qvel],
+                        None if velocity_noise is None else velocity_noise[which, m],
+                    )
                 if k == 0:
                     state = pid.init_law(law, measured)
-                u, state = pid.update(law, state, measured, per_act, limit, control_dt)
+                u, state = pid.update(
+                    law, state, measured, per_act, limit, control_dt, error_dot=error_dot
+                )
                 bad = ~np.isfinite(u)
                 diverged |= bad.any(-1)
                 u, hold = pid.actuate(hold, np.where(bad, 0.0, u), loop.delay_periods, rate_step)
@@ -258,7 +296,7 @@ def _run_numpy(tasks, scenario, gains, nthread: int, record: bool, noise, replay
             at_limit += metrics.at_limit(u, limit)
             ctrl[:, adr.actuator] = u
             if record:
-                rec["q"][k], rec["ctrl"][k] = q, u
+                rec["q"][k], rec["dq"][k], rec["ctrl"][k] = q, qvel[:, adr.qvel], u
             try:
                 # A diverged simulation is out of the running: stepping it costs time for nothing.
                 sims.step(None if len(alive) == n else alive)
@@ -392,6 +430,9 @@ def traces(task: Task, gains: np.ndarray, native_loop: bool | None = None) -> di
         "t": task.times,
         "qref": task.qref.copy(),
         "q": rec["q"][:, 0],
+        # The joints' velocities at each sample (rad/s), what the velocity form measures.
+        "dq": rec["dq"][:, 0],
+        "vref": task.velocity_reference.copy(),
         "ctrl": rec["ctrl"][:, 0],
         "tau": rec["tau"][:, 0],
         "itae": score[0],
