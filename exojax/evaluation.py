@@ -160,6 +160,7 @@ def robot_task(task, robot: dict, source: str):
             f"{at}the gains were tuned with law {law!r} but the config's is {config_law!r}: "
             "pass the config the gains were tuned with"
         )
+    _check_interfaces(task, robot.get("interfaces"), at)
     names = robot.get("names", {})
     if config_law == "ros2":
         _check_ros2_joints(task, robot, names, at)
@@ -213,6 +214,27 @@ def robot_task(task, robot: dict, source: str):
         limits.flags.writeable = False
         task = dataclasses.replace(task, adr=dataclasses.replace(task.adr, torque_limit=limits))
     return task, lowered
+
+
+def _check_interfaces(task, interfaces, at: str) -> None:
+    """A gains file's reference_and_state_interfaces (absent: not checked, as an older file)
+    must be the config's (`[control] reference_and_state_interfaces`): which error the
+    derivative term acts on is the config's to say, and the config is what is simulated.
+
+    Raises:
+        GainsError: a value that is not a list of strings, or another than the config's.
+    """
+    if interfaces is None:
+        return
+    where = f"{at}pid_controller reference_and_state_interfaces"
+    if not isinstance(interfaces, list) or not all(isinstance(i, str) for i in interfaces):
+        raise GainsError(f"{where} must be a list of interface names, got {interfaces!r}")
+    ours = list(getattr(task.control, "reference_and_state_interfaces", pid.POSITION))
+    if interfaces != ours:
+        raise GainsError(
+            f"{where} is {interfaces} but the config's control.reference_and_state_interfaces "
+            f"is {ours}: pass the config the gains were tuned with"
+        )
 
 
 def _check_ros2_joints(task, robot: dict, names: dict, at: str) -> None:
@@ -289,6 +311,9 @@ def write(out: pathlib.Path, report: dict, tr: dict, gains) -> None:
         joint_names=np.array(JOINT_NAMES),
         qpos0=tr["qpos0"],
         qvel0=tr["qvel0"],
+        # The joints' velocities at each sample and the reference's velocity (rad/s): what the
+        # ros2 law's velocity form measures and tracks (a replay needs them).
+        **{k: tr[k] for k in ("dq", "vref") if k in tr},
         # The loading traces, where the engine recorded them (`feet.replay`; not MJX's).
         **{k: tr[k] for k in LOADING_TRACES if k in tr},
     )

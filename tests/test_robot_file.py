@@ -280,6 +280,12 @@ def test_evaluate_simulates_the_files_u_clamp(tmp_path, capsys):
             ),
             ["not symmetric"],
         ),
+        (
+            lambda raw: raw["pid_controller"]["ros__parameters"].update(
+                reference_and_state_interfaces=["position", "velocity"]
+            ),
+            ["reference_and_state_interfaces is ['position', 'velocity']", "['position']"],
+        ),
     ],
 )
 def test_what_the_simulation_cannot_run_is_refused_in_one_line(tmp_path, capsys, edit, said):
@@ -331,3 +337,49 @@ def test_a_ros2_tune_exports_the_law_it_ran_and_evaluates_back_to_its_own_number
         ["evaluate", "--gains", str(edited), "--config", str(config), "--out", str(tmp_path / "x")]
     )
     assert code == 2 and not (tmp_path / "x" / "metrics.json").exists()
+
+
+def test_a_velocity_form_tune_exports_its_interfaces_and_evaluates_back(tmp_path, capsys):
+    """Tuned with the ros2 law's velocity form, gains.yaml's pid_controller block says
+    reference_and_state_interfaces [position, velocity] (a key of pid_controller.yaml),
+    `evaluate --gains` re-simulates the result's ITAE, and a file that says [position] against
+    the config (or a config of the position form against the file) is refused in one line."""
+    config = tmp_path / "velocity.toml"
+    text = (
+        "[run]\nsteps = 200\nbackend = 'mujoco'\n[swarm]\nparticles = 4\niterations = 2\n"
+        "[control]\nlaw = 'ros2'\nreference_and_state_interfaces = ['position', 'velocity']\n"
+    )
+    config.write_text(text)
+    run = tmp_path / "run"
+    assert cli.main(["tune", "--config", str(config), "--out", str(run)]) == 0
+    result = json.loads((run / "result.json").read_text())
+    assert result["controller"]["ros2"]["reference_and_state_interfaces"] == [
+        "position",
+        "velocity",
+    ]
+    written = (run / "gains.yaml").read_text()
+    check_rcl_format(written)
+    raw = yaml.safe_load(written)
+    block = raw["pid_controller"]["ros__parameters"]
+    assert set(block) <= set(PID_CONTROLLER_KEYS)
+    assert block["reference_and_state_interfaces"] == ["position", "velocity"]
+    out = tmp_path / "e"
+    assert cli.main(["evaluate", "--gains", str(run / "gains.yaml"), "--out", str(out)]) == 0
+    itae = json.loads((out / "metrics.json").read_text())["itae"]
+    for kind in ("hip", "knee", "ankle"):
+        assert itae[kind] == pytest.approx(result["itae"][kind], rel=1e-9)
+    capsys.readouterr()
+    block["reference_and_state_interfaces"] = ["position"]
+    edited = tmp_path / "edited.yaml"
+    edited.write_text(yaml.safe_dump(raw))
+    argv = ["evaluate", "--gains", str(edited), "--config", str(config), "--out"]
+    assert cli.main([*argv, str(tmp_path / "x")]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "reference_and_state_interfaces is ['position']" in lines[0]
+    assert not (tmp_path / "x" / "metrics.json").exists()
+    position = tmp_path / "position.toml"
+    position.write_text(text.replace("['position', 'velocity']", "['position']"))
+    argv = ["evaluate", "--gains", str(run / "gains.yaml"), "--config", str(position), "--out"]
+    assert cli.main([*argv, str(tmp_path / "y")]) == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "['position', 'velocity']" in lines[0], lines

@@ -53,9 +53,14 @@ class DocumentedPid:
         self.i_term = 0.0
         self.error_last = 0.0
 
-    def compute_command(self, error, dt):
-        d_error = (error - self.error_last) / dt
-        self.error_last = error
+    def compute_command(self, error, dt, error_dot=None):
+        """`compute_command(error, dt)`; with error_dot, `compute_command(error, error_dot, dt)`
+        (pid_controller's two-interface call): d_error is error_dot, error_last is left."""
+        if error_dot is None:
+            d_error = (error - self.error_last) / dt
+            self.error_last = error
+        else:
+            d_error = error_dot
         command = self.p * error + self.i_term + self.d * d_error
         command_sat = min(max(command, self.u_min), self.u_max)
         if abs(error) > self.eps:  # outside the error deadband

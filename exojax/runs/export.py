@@ -59,7 +59,9 @@ GAINS_YAML_HEADER = """\
 #   With law "ros2" (control_toolbox's Pid, the law pid_controller runs: exojax.core.pid.
 #   ros2_step) the strategy, tracking_time_constant, error_deadband, u_clamp and i_clamp are
 #   the ones simulated.
-#   The derivative is of the position error (reference_and_state_interfaces: [position]).
+#   reference_and_state_interfaces: the interfaces simulated: [position] (the derivative of the
+#   position error, its difference over the period) or, law "ros2" only, [position, velocity]
+#   (the derivative term on the velocity error, reference velocity less the measured velocity).
 #   `exojax evaluate --gains` simulates u_clamp as written (at most the model's limit) and
 #   refuses an update_rate, antiwindup_strategy or i_clamp it cannot simulate.
 # controller_manager: update_rate = 1 / control period (Hz); pid_controller's plugin type.
@@ -159,6 +161,13 @@ def _law_parameters(control: dict, joint: str, clamp: float) -> dict:
     }
 
 
+def interfaces_of(control: dict) -> list[str]:
+    """pid_controller's reference_and_state_interfaces as the result's law ran: the ros2 law's
+    (`[control] reference_and_state_interfaces`), ["position"] for any other or an older result."""
+    ros2 = control.get("ros2") if control.get("law") == "ros2" else None
+    return list((ros2 or {}).get("reference_and_state_interfaces") or ["position"])
+
+
 def ros2_parameters(result: dict) -> dict:
     """gains.yaml's content: the controller manager's rate and plugin, pid_controller's
     parameters for the six joints, the former joint_trajectory_controller gains, and exojax's
@@ -198,7 +207,7 @@ def ros2_parameters(result: dict) -> dict:
             "ros__parameters": {
                 "dof_names": [names[role] for role in JOINT_NAMES],
                 "command_interface": "effort",
-                "reference_and_state_interfaces": ["position"],
+                "reference_and_state_interfaces": interfaces_of(control),
                 "gains": pid,
             }
         },
@@ -331,12 +340,16 @@ def robot_settings(raw) -> dict:
 
     Returns:
         {"update_rate": Hz or None, "joints": {role: {key: value}} of `LOOP_KEYS` and
-        "feedforward_gain" the pid_controller block holds, "derivative_filter_tau_s" and
+        "feedforward_gain" the pid_controller block holds, "interfaces": its
+        reference_and_state_interfaces (None where absent), "derivative_filter_tau_s" and
         "law" (exojax's keys; None where absent), "names": role -> the joint's name in the file}.
         An older file (joint_trajectory_controller only) gives no joint keys.
     """
     controller, gains, names = _controller_gains(raw)
-    joints = {}
+    joints, interfaces = {}, None
+    if controller == "pid_controller":
+        params = raw["pid_controller"].get("ros__parameters")
+        interfaces = (params or {}).get("reference_and_state_interfaces")
     if controller == "pid_controller" and isinstance(gains, dict):
         keys = (*LOOP_KEYS, "feedforward_gain")
         for role, entry in gains.items():
@@ -350,6 +363,7 @@ def robot_settings(raw) -> dict:
     return {
         "update_rate": rate,
         "joints": joints,
+        "interfaces": interfaces,
         "derivative_filter_tau_s": info.get("derivative_filter_tau_s"),
         "law": info.get("law"),
         "names": dict(names or {role: role for role in JOINT_NAMES}),

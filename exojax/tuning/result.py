@@ -62,7 +62,13 @@ def controller(task: Task) -> dict:
             "u_clamp_min": dict(zip(JOINT_NAMES, map(float, u_min), strict=True)),
             "u_clamp_max": dict(zip(JOINT_NAMES, map(float, u_max), strict=True)),
             "error_deadband": law.error_deadband,
-            "derivative": "the raw difference of the error over the control period, no filter",
+            # pid_controller's interfaces: the derivative term's error (exojax.core.pid.Law).
+            "reference_and_state_interfaces": list(task.control.reference_and_state_interfaces),
+            "derivative": (
+                "the velocity error: the reference's velocity less the joint's measured velocity"
+                if law.velocity
+                else "the raw difference of the error over the control period, no filter"
+            ),
         }
     return out
 
