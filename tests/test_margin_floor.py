@@ -50,13 +50,22 @@ def ros2_task(cycle_task):
     )
 
 
-@pytest.mark.parametrize("law", ["exojax", "ros2"])
+@pytest.mark.parametrize("law", ["exojax", "ros2", "ros2_velocity"])
 def test_grid_margins_agree_with_the_refined_ones(cycle_task, ros2_task, loops, law):
     """The worst margins of each kind read from the grid equal margins.margins' within the
-    stated tolerance, stability included, on stable and unstable sets alike, under either law
-    (the ros2 law's raw-difference derivative and late integral in both)."""
+    stated tolerance, stability included, on stable and unstable sets alike, under each law
+    (the ros2 law's raw-difference derivative and late integral in both; its velocity form's
+    derivative on the sampled velocity)."""
     if law == "ros2":
         cycle_task, loops = ros2_task, margin_floor.make_loops(ros2_task, PERIOD)
+    if law == "ros2_velocity":
+        cycle_task = dataclasses.replace(
+            ros2_task,
+            control=dataclasses.replace(
+                ros2_task.control, reference_and_state_interfaces=("position", "velocity")
+            ),
+        )
+        loops = margin_floor.make_loops(cycle_task, PERIOD)
     sets = _sets()
     found = margin_floor.worst(loops, sets)
     stable_seen = unstable_seen = False

@@ -14,6 +14,7 @@ from test_ros2_law import BASE, SATURATING, STRATEGIES, DocumentedPid
 
 from exojax import config as cfg
 from exojax.body import gait_file, task, trajectory
+from exojax.control import disk_margins, linear_loop, margins
 from exojax.core import loop as control_loop
 from exojax.core import pid
 from exojax.engines.mujoco import native
@@ -238,3 +239,112 @@ def test_traces_npz_carries_what_a_replay_needs(cycle_task, tmp_path):
         e, e_dot = saved["qref"][k] - saved["q"][k], saved["vref"][k] - saved["dq"][k]
         u = [pids[j].compute_command(e[j], t.control_dt, e_dot[j]) for j in range(6)]
         np.testing.assert_allclose(saved["ctrl"][k], u, atol=1e-12, rtol=0)
+
+
+# The margins see the law as run: a small plant of angle and velocity, T = 2 ms.
+DT = 0.002
+PLANT = linear_loop.LinearLoop(
+    a=np.array([[1.0, DT], [-0.5 * DT, 1 - 0.2 * DT]]),
+    b=np.array([[0.0], [DT]]),
+    c=np.array([[1.0, 0.0]]),
+    dt=DT,
+    cv=np.array([[0.0, 1.0]]),
+)
+LAW = pid.Law(name="ros2", u_clamp_min=-1e12, u_clamp_max=1e12, velocity=True)
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_the_velocity_forms_open_loop_is_the_z_transform_of_the_simulated_one(delay):
+    """L(z) of the velocity form (the loop broken at the command) equals -sum_k u_k z^-k of the
+    command's response to an impulse at the command, simulated through the plant, the delay
+    line and `pid.update` with error_dot = -v, at |z| = 1.05 (where the sums converge)."""
+    gains = np.array([300.0, 400.0, 8.0])
+    n = 4000
+    x, state = np.zeros(2), pid.init_law(LAW, np.zeros(1))
+    line, u = [0.0] * delay, np.zeros(n)
+    for k in range(n):
+        e, e_dot = -(PLANT.c @ x), -(PLANT.cv @ x)
+        command, state = pid.update(LAW, state, e, gains[None], np.ones(1), DT, error_dot=e_dot)
+        u[k] = command[0]
+        line.append(1.0 if k == 0 else 0.0)  # the impulse enters where the loop is broken
+        x = PLANT.a @ x + PLANT.b[:, 0] * line.pop(0)
+    z = 1.05 * np.exp(1j * np.linspace(0.01, np.pi, 9))
+    series = -(u[None] * z[:, None] ** -np.arange(n)).sum(axis=1)
+    found = margins.loop_response(PLANT, gains, 0.005, delay, z, margins.VELOCITY_LAW)
+    np.testing.assert_allclose(found, series, rtol=1e-8)
+    # and it is not the raw-difference law's
+    other = margins.loop_response(PLANT, gains, 0.005, delay, z, "ros2")
+    assert not np.allclose(other, series, rtol=1e-3)
+
+
+@pytest.mark.parametrize("delay", [0, 1])
+def test_the_velocity_forms_closed_loop_steps_as_the_law(delay):
+    """margins.closed_loop under the velocity form advances the state as `pid.update` with
+    error_dot does (the state: plant, i_term, the pending commands; no e_last)."""
+    gains = np.array([30.0, 10.0, 0.5])
+    m = margins.closed_loop(PLANT, gains, 0.005, delay, law=margins.VELOCITY_LAW)
+    assert m.shape == (2 + 1 + delay,) * 2
+    x = np.array([0.1, -0.2])
+    s = np.concatenate([x, np.zeros(1 + delay)])
+    state, pending = pid.init_law(LAW, np.zeros(1)), [0.0] * delay
+    for _ in range(50):
+        u, state = pid.update(
+            LAW, state, -(PLANT.c @ x), gains[None], np.ones(1), DT, error_dot=-(PLANT.cv @ x)
+        )
+        pending.append(u[0])
+        x = PLANT.a @ x + PLANT.b[:, 0] * pending.pop(0)
+        s = m @ s
+        np.testing.assert_allclose(s, [*x, state.integral[0], *pending], atol=1e-12)
+
+
+@pytest.mark.parametrize("delay", [0, 2])
+def test_one_channels_disk_loop_is_the_angle_loop_with_the_velocity_closed(delay):
+    """With one channel, the disk margins' loop at the angle is z^-d C_p P / (1 + z^-d Kd P_v)
+    (the velocity feedback closed inside), and its closed loop has margins.closed_loop's
+    spectral radius."""
+    gains = np.array([200.0, 400.0, 5.0])
+    theta = np.geomspace(1e-3, np.pi, 40)
+    z = np.exp(1j * theta)
+    p = margins.plant_response(PLANT, z)
+    pv = margins.plant_response(PLANT._replace(c=PLANT.cv), z)
+    c_p = gains[0] + gains[1] * DT / (z - 1)
+    expected = z**-delay * c_p * p / (1 + z**-delay * gains[2] * pv)
+    found = disk_margins.open_loop(PLANT, gains[None], 0.005, delay, theta, margins.VELOCITY_LAW)
+    np.testing.assert_allclose(found[:, 0, 0], expected, rtol=1e-10)
+    ours = disk_margins.closed_loop(PLANT, gains[None], 0.005, delay, margins.VELOCITY_LAW)
+    theirs = margins.closed_loop(PLANT, gains, 0.005, delay, margins.VELOCITY_LAW)
+    assert np.abs(np.linalg.eigvals(ours)).max() == pytest.approx(
+        np.abs(np.linalg.eigvals(theirs)).max(), rel=1e-9
+    )
+
+
+def test_the_velocity_forms_margins_are_its_own(cycle_task):
+    """MuJoCo's angle advances by the step's new velocity, so at the physics step the plant to
+    the velocity is (z - 1) / (T z) times the plant to the angle (to the linearisation's finite
+    differences) and the two forms' margins agree; held over two steps with a period's delay,
+    the velocity form's margins are its own (`margins.law_of` picks the law)."""
+    velocity = _velocity(cycle_task, steps=200)
+    position = dataclasses.replace(
+        velocity,
+        control=dataclasses.replace(velocity.control, reference_and_state_interfaces=pid.POSITION),
+    )
+    assert margins.law_of(velocity) == margins.VELOCITY_LAW
+    assert margins.law_of(position) == "ros2"
+    (loop,) = margins.linearise_joints(velocity, margins.gait_poses(velocity, 2.0, (0.0,)))[0]
+    z = np.exp(1j * np.geomspace(1e-3, np.pi, 30))
+    angle = margins.plant_response(loop, z)
+    speed = margins.plant_response(margins.velocity_plant(loop), z)
+    np.testing.assert_allclose(speed, (z - 1) / (loop.dt * z) * angle, rtol=1e-4)
+    worst = {}
+    for every, delay in ((1, 0), (2, 1)):
+        a, b = (
+            margins.margins(t, BASE, 2.0, phases=(0.0,), control_every=every, delay=delay)
+            for t in (velocity, position)
+        )
+        worst[every] = max(
+            abs(a[k][m] - b[k][m])
+            for k in ("hip", "knee", "ankle")
+            for m in ("gain_margin_db", "phase_margin_deg")
+        )
+    print(f"velocity vs difference form, largest margin difference: {worst}")
+    assert worst[1] < 1e-3 and worst[2] > 1e-2, worst

@@ -10,7 +10,14 @@ the joints' angles is
 
     L(z) = P(z) diag(z^-delay C_i(z)),    S = (I + L)^-1,    z = exp(j w T),
 
-P the 6 x 6 plant from the motors' torques to the joints' angles.
+P the 6 x 6 plant from the motors' torques to the joints' angles. Under the ros2 law's velocity
+form (`margins.VELOCITY_LAW`) each channel's derivative term acts on its joint's sampled velocity,
+u = diag(C_i) e + diag(Kd_i) e_v, C_i = Kp + Ki T / (z - 1), e_v = -P_v u (P_v to the joints'
+velocities); the loop broken at the angles, the velocity feedback closed, is then
+
+    L(z) = z^-delay P(z) (I + z^-delay diag(Kd_i) P_v(z))^-1 diag(C_i(z)),
+
+exact in the same framework: the perturbations still multiply the angles the controller reads.
 
 Disk margins (Seiler, Packard and Gahinet, "An Introduction to Disk Margins", IEEE Control
 Systems Magazine 40(5), 2020): a perturbation f_i = (1 + delta_i (1 - s)/2) / (1 - delta_i
@@ -207,7 +214,14 @@ def open_loop(
         ],
         axis=-1,
     )
-    return plant_matrix(plant, theta) * controller[:, None, :]
+    if law != margins.VELOCITY_LAW:
+        return plant_matrix(plant, theta) * controller[:, None, :]
+    k = len(controller[0])
+    kd = np.asarray(gains, dtype=float)[:, 2]
+    inner = np.eye(k) + (z**-delay)[:, None, None] * kd[:, None] * plant_matrix(
+        margins.velocity_plant(plant), theta
+    )
+    return plant_matrix(plant, theta) @ np.linalg.solve(inner, controller[:, :, None] * np.eye(k))
 
 
 def sensitivity(loop_response: np.ndarray) -> np.ndarray:
@@ -224,9 +238,12 @@ def controller_realisation(
 
     "exojax": Ki T z / (z - 1) = Ki T (1 + 1 / (z - 1)) and Kd (a / T) (z - 1) / (z - (1 - a))
     = Kd (a / T) (1 - a / (z - (1 - a))); "ros2": Ki T / (z - 1) and Kd (z - 1) / (T z) =
-    (Kd / T) (1 - 1 / z) (`margins.pid_response`).
+    (Kd / T) (1 - 1 / z) (`margins.pid_response`); `margins.VELOCITY_LAW`: Ki T / (z - 1), its
+    Kd acting on the velocity (`closed_loop`'s), not here.
     """
     kp, ki, kd = (float(g) for g in gains)
+    if law == margins.VELOCITY_LAW:
+        kd, law = 0.0, "ros2"
     poles, outs, direct = [], [], kp
     if ki != 0.0:
         poles.append(1.0)
@@ -276,16 +293,28 @@ def closed_loop(
     n, k, nk = len(plant.a), len(blocks), sum(sizes)
     ak, bk = np.zeros((nk, nk)), np.zeros((nk, k))
     ck, dk = np.zeros((k, nk)), np.zeros((k, k))
+    # The velocity form: Kd e_v enters each channel beside its PID's output, before the delay.
+    bv, dv = np.zeros((nk, k)), np.zeros((k, k))
     at = 0
     for i, (a, b, c, d) in enumerate(blocks):
         span = slice(at, at + sizes[i])
         ak[span, span], bk[span, i], ck[i, span], dk[i, i] = a, b[:, 0], c[0], d[0, 0]
+        if law == margins.VELOCITY_LAW:
+            kd = float(np.asarray(gains, dtype=float)[i, 2])
+            if delay:  # slot 0 of the channel's delay line, after its PID's states
+                bv[at + sizes[i] - delay, i] = kd
+            else:
+                dv[i, i] = kd
         at += sizes[i]
     m = np.zeros((n + nk, n + nk))
     m[:n, :n] = plant.a - plant.b @ dk @ plant.c
     m[:n, n:] = plant.b @ ck
     m[n:, :n] = -bk @ plant.c
     m[n:, n:] = ak
+    if law == margins.VELOCITY_LAW:
+        cv = margins.velocity_plant(plant).c
+        m[:n, :n] -= plant.b @ dv @ cv
+        m[n:, :n] -= bv @ cv
     return m
 
 
@@ -435,7 +464,7 @@ def disk_margins(
     """
     per_joint = gainset.coerce(gains).per_joint()
     loops = linearise_coupled(task, margins.gait_poses(task, period, phases), zn_config)
-    tau, law = task.control.derivative_tau, task.control.law
+    tau, law = task.control.derivative_tau, margins.law_of(task)
     found = [loop_disk_margins(loop, per_joint, tau, control_every, delay, law) for loop in loops]
     worst = int(np.argmin([f.coupled.disk_margin for f in found]))
     each = {}

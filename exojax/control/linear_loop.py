@@ -31,6 +31,9 @@ class LinearLoop(NamedTuple):
     b: np.ndarray  # (n, k) from the tested actuators' controls, N m
     c: np.ndarray  # (k, n) to the tested joints' angles, rad
     dt: float  # s
+    # (k, n) to the tested joints' velocities, rad/s: what the ros2 law's velocity form
+    # measures (`exojax.control.margins`); None where a loop was built without it.
+    cv: np.ndarray | None = None
 
 
 def linearise(mj_model: mujoco.MjModel, rig: Rig, eps: float = 1e-6) -> LinearLoop:
@@ -59,15 +62,23 @@ def linearise_model(m: mujoco.MjModel, rig: Rig, qpos: np.ndarray, eps: float = 
     mujoco.mjd_transitionFD(m, mj_data, eps, True, a, b, None, None)
     c = np.zeros((len(rig.tested), nx))
     c[np.arange(len(rig.tested)), m.jnt_dofadr[rig.tested]] = 1.0
+    # The velocities: the tangent's qvel block follows its nv position coordinates.
+    cv = np.zeros((len(rig.tested), nx))
+    cv[np.arange(len(rig.tested)), m.nv + m.jnt_dofadr[rig.tested]] = 1.0
     # A coordinate nothing depends on: its column of a is its own unit vector, and no output
     # reads it. With it last, a is block-triangular and it adds the eigenvalue 1 alone.
-    inert = np.isclose(a, np.eye(nx), rtol=0.0, atol=1e-9).all(axis=0) & (c == 0).all(axis=0)
+    inert = (
+        np.isclose(a, np.eye(nx), rtol=0.0, atol=1e-9).all(axis=0)
+        & (c == 0).all(axis=0)
+        & (cv == 0).all(axis=0)
+    )
     keep = np.flatnonzero(~inert)
     return LinearLoop(
         a=a[np.ix_(keep, keep)],
         b=b[np.ix_(keep, rig.actuators)],
         c=c[:, keep],
         dt=float(m.opt.timestep),
+        cv=cv[:, keep],
     )
 
 

@@ -113,8 +113,20 @@ def make_loops(
     theta = _grid([p for row in plants for p in row])
     z = np.exp(1j * theta)
     control_period = plants[0][0].dt
-    tau, law = task.control.derivative_tau, task.control.law
-    if law == "ros2":  # control_toolbox's Pid: the integral a period late, a raw difference
+    tau, law = task.control.derivative_tau, margins.law_of(task)
+    # Per unit of Kd, the plant's response to it: through the angle's C(z), or (the velocity
+    # form) the plant's to the velocity, P_v(z).
+    speed = None
+    if law == margins.VELOCITY_LAW:
+        integral = margins.pid_response((0.0, 1.0, 0.0), z, control_period, tau, law)
+        derivative = None
+        speed = np.array(
+            [
+                [z**-delay * margins.plant_response(margins.velocity_plant(p), z) for p in row]
+                for row in plants
+            ]
+        )
+    elif law == "ros2":  # control_toolbox's Pid: the integral a period late, a raw difference
         integral = margins.pid_response((0.0, 1.0, 0.0), z, control_period, tau, law)
         derivative = margins.pid_response((0.0, 0.0, 1.0), z, control_period, tau, law)
     else:
@@ -126,7 +138,8 @@ def make_loops(
     affine = np.array(
         [[_affine_closed_loop(_padded(p, size), tau, delay, law) for p in row] for row in plants]
     )
-    per_gain = np.stack([response, response * integral, response * derivative], axis=1)
+    on_kd = speed if speed is not None else response * derivative
+    per_gain = np.stack([response, response * integral, on_kd], axis=1)
     return Loops(
         responses=np.stack([per_gain.real, per_gain.imag], axis=-1)
         .reshape(len(plants), 3, -1)
@@ -161,7 +174,11 @@ def _padded(plant, size: int):
     b[:n] = plant.b
     c = np.zeros((plant.c.shape[0], size))
     c[:, :n] = plant.c
-    return plant._replace(a=a, b=b, c=c)
+    cv = None
+    if plant.cv is not None:
+        cv = np.zeros((plant.cv.shape[0], size))
+        cv[:, :n] = plant.cv
+    return plant._replace(a=a, b=b, c=c, cv=cv)
 
 
 def _grid(plants) -> np.ndarray:

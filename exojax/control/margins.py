@@ -10,7 +10,19 @@ loop is closed by the controller the rollouts run (`exojax.core.pid`), in discre
     alpha = T / (tau + T),
 
 T the control period (`control_every` physics steps, the command held between updates) and tau
-the derivative filter's constant. A transport delay of `delay` control periods is `z^-delay`.
+the derivative filter's constant. Under the "ros2" law, C(z) = Kp + Ki T / (z - 1) + Kd (z - 1) /
+(T z) (`pid_response`); under its velocity form (`[control] reference_and_state_interfaces =
+["position", "velocity"]`, `VELOCITY_LAW`) the derivative term acts on the sampled velocity, not
+on the difference of sampled angles: u = (Kp + Ki T / (z - 1)) e + Kd e_v with e_v = -v about
+the pose (the reference held), so the loop broken at the command is
+
+    L(z) = z^-delay ((Kp + Ki T / (z - 1)) P(z) + Kd P_v(z)),    P_v(z) = c_v (zI - A)^-1 b,
+
+c_v reading the joint's velocity from the plant's state (`LinearLoop.cv`), at the same samples.
+MuJoCo integrates the angle with the step's new velocity, q_{k+1} = q_k + dt v_{k+1}, so at
+control_every = 1 P_v(z) = (z - 1) / (T z) P(z) and the two forms' loops coincide; over a longer
+period the angle's difference is the period's mean velocity, the sampled velocity its last.
+A transport delay of `delay` control periods is `z^-delay`.
 The plant is sampled at the control period with the command held (zero-order hold over
 `control_every` physics steps: `A^N`, `sum_i A^i B`), so the open loop
 
@@ -48,6 +60,8 @@ from exojax.core import gainset
 from exojax.core.joints import JOINT_NAMES
 
 PHASES = (0.0, 0.25, 0.5, 0.75)  # fractions of the gait cycle at which each loop is linearised
+# The ros2 law's velocity form, as the margins' functions name their `law` (`law_of`).
+VELOCITY_LAW = "ros2_velocity"
 MIN_GAIN_MARGIN_DB = 6.0  # the usual design floors (Franklin et al.): below them a set is flagged
 MIN_PHASE_MARGIN_DEG = 30.0
 # Frequency grid on which crossings are first bracketed, as angles per control period: log-spaced
@@ -83,7 +97,13 @@ def held_plant(loop: linear_loop.LinearLoop, control_every: int) -> linear_loop.
     for _ in range(control_every):
         b_n = a @ b_n + b
         a_n = a @ a_n
-    return linear_loop.LinearLoop(a=a_n, b=b_n, c=loop.c, dt=loop.dt * control_every)
+    return linear_loop.LinearLoop(a=a_n, b=b_n, c=loop.c, dt=loop.dt * control_every, cv=loop.cv)
+
+
+def law_of(task: Task) -> str:
+    """The law as the margins' functions name it: `[control] law`, or `VELOCITY_LAW` for the
+    ros2 law's velocity form."""
+    return VELOCITY_LAW if task.control.pid_law.velocity else task.control.law
 
 
 def pid_response(gains, z, period: float, derivative_tau: float, law: str = "exojax"):
@@ -95,8 +115,12 @@ def pid_response(gains, z, period: float, derivative_tau: float, law: str = "exo
     "ros2" (`exojax.core.pid.ros2_step`, control_toolbox's Pid): the command reads i_term before
     this period's error is added, and the derivative is the raw difference,
     Kp + Ki T / (z - 1) + Kd (z - 1) / (T z); `derivative_tau` is not read.
+    `VELOCITY_LAW`: the part that acts on the angle's error, Kp + Ki T / (z - 1); Kd acts on
+    the velocity (`loop_response`), not through C(z).
     """
     kp, ki, kd = gains
+    if law == VELOCITY_LAW:
+        return kp + ki * period / (z - 1)
     if law == "ros2":
         return kp + ki * period / (z - 1) + kd * (z - 1) / (period * z)
     alpha = period / (derivative_tau + period)
@@ -145,14 +169,48 @@ def open_loop(
     return _open_loop_evaluator(loop, gains, derivative_tau, delay, law)(theta)
 
 
-def _open_loop_evaluator(
+def velocity_plant(loop: linear_loop.LinearLoop) -> linear_loop.LinearLoop:
+    """The plant to the joint's velocity: `loop` with `cv` as its output.
+
+    Raises:
+        ValueError: the loop was built without its velocity output.
+    """
+    if loop.cv is None:
+        raise ValueError("the loop has no velocity output (cv): linearise it again")
+    return loop._replace(c=loop.cv)
+
+
+def loop_response(
+    loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int, z, law: str = "exojax"
+) -> np.ndarray:
+    """L(z) (F,) at the complex points `z` (F,), the loop broken at the command; `loop` at the
+    control period."""
+    return _response_evaluator(loop, gains, derivative_tau, delay, law)(z)
+
+
+def _response_evaluator(
     loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int, law: str = "exojax"
 ):
     plant = _plant_evaluator(loop)
+    speed = _plant_evaluator(velocity_plant(loop)) if law == VELOCITY_LAW else None
+
+    def response(z):
+        z = np.atleast_1d(np.asarray(z, dtype=complex))
+        if speed is None:
+            return z**-delay * pid_response(gains, z, loop.dt, derivative_tau, law) * plant(z)
+        on_angle = pid_response(gains, z, loop.dt, derivative_tau, law) * plant(z)
+        return z**-delay * (on_angle + float(gains[2]) * speed(z))
+
+    return response
+
+
+def _open_loop_evaluator(
+    loop: linear_loop.LinearLoop, gains, derivative_tau: float, delay: int, law: str = "exojax"
+):
+    at = _response_evaluator(loop, gains, derivative_tau, delay, law)
 
     def response(theta):
-        z = np.exp(1j * np.atleast_1d(np.asarray(theta, dtype=float)))
-        return z**-delay * pid_response(gains, z, loop.dt, derivative_tau, law) * plant(z)
+        return at(np.exp(1j * np.atleast_1d(np.asarray(theta, dtype=float))))
 
     return response
 
@@ -167,8 +225,8 @@ def closed_loop(
     Under the "ros2" law the controller's state is i_term (where Ki is not 0) and the previous
     error (`_ros2_closed_loop`).
     """
-    if law == "ros2":
-        return _ros2_closed_loop(loop, gains, delay)
+    if law in ("ros2", VELOCITY_LAW):
+        return _ros2_closed_loop(loop, gains, delay, law == VELOCITY_LAW)
     kp, ki, kd = (float(g) for g in gains)
     a, b, c, period = loop.a, loop.b[:, :1], loop.c[:1], loop.dt
     n = len(a)
@@ -208,27 +266,37 @@ def _plant_and_delay(a, b, command, delay: int, i_buf: int) -> np.ndarray:
     return m
 
 
-def _ros2_closed_loop(loop: linear_loop.LinearLoop, gains, delay: int) -> np.ndarray:
+def _ros2_closed_loop(
+    loop: linear_loop.LinearLoop, gains, delay: int, velocity: bool = False
+) -> np.ndarray:
     """`closed_loop` under control_toolbox's Pid: u = Kp e + I + Kd (e - e_last) / T, then
     I += T Ki e and e_last = e (unsaturated; the state: plant, I where Ki is not 0, e_last,
-    the delay line)."""
+    the delay line). `velocity`: u = Kp e + I + Kd e_v, e_v = -c_v x, and no e_last."""
     kp, ki, kd = (float(g) for g in gains)
     a, b, c, period = loop.a, loop.b[:, :1], loop.c[:1], loop.dt
     n = len(a)
     with_integral = ki != 0.0
     ni = int(with_integral)
-    nx = n + ni + 1 + delay
-    i_int, i_err, i_buf = n, n + ni, n + ni + 1
+    ne = 0 if velocity else 1
+    nx = n + ni + ne + delay
+    i_int, i_err, i_buf = n, n + ni, n + ni + ne
     error = np.zeros(nx)
     error[:n] = -c[0]  # e = q_ref - q, the reference held at the pose
-    command = (kp + kd / period) * error
+    if velocity:
+        error_dot = np.zeros(nx)
+        error_dot[:n] = -velocity_plant(loop).c[0]  # v_ref - v, the reference at rest
+        command = kp * error + kd * error_dot
+    else:
+        command = (kp + kd / period) * error
     if with_integral:
         command[i_int] += 1.0
-    command[i_err] -= kd / period
+    if not velocity:
+        command[i_err] -= kd / period
     m = _plant_and_delay(a, b, command, delay, i_buf)
     if with_integral:
         m[i_int] = np.eye(nx)[i_int] + period * ki * error
-    m[i_err] = error
+    if not velocity:
+        m[i_err] = error
     return m
 
 
@@ -377,7 +445,7 @@ def margins(
     gain_set = gainset.coerce(gains)
     per_joint = gain_set.per_joint()
     loops = linearise_joints(task, gait_poses(task, period, phases), zn_config)
-    tau, law = task.control.derivative_tau, task.control.law
+    tau, law = task.control.derivative_tau, law_of(task)
     found = {
         (role, phase): loop_margins(loop, per_joint[role], tau, control_every, delay, law)
         for role, row in enumerate(loops)
