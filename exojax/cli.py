@@ -338,6 +338,15 @@ def _certify_parser(sub) -> None:
     c.add_argument(
         "--margins", action="store_true", help="linearise every world (slow) for the floors"
     )
+    c.add_argument(
+        "--backend",
+        choices=cfg.BACKENDS,
+        default="mujoco",
+        help="the worlds' engine: mujoco (the C engine on every core, the default), mjx (the "
+        "worlds as one batch over every local device) or auto (the one predicted to finish "
+        "first); the worst worlds' traces are the C engine's either way. The config's "
+        "run.backend is the tune's, not read here",
+    )
     _gains_subject_arguments(c)
 
 
@@ -364,13 +373,18 @@ def certify(args) -> int:
     task = cfg.build_task(config)
     if getattr(gain_set, "robot", None) is not None:  # a gains.yaml: its controller, as evaluate
         task, _ = evaluation.robot_task(task, gain_set.robot, str(args.gains))
-    certification.check(config, task)  # before --out is made
+    draws = config.certify.draws if args.draws is None else args.draws
+    engine = certification.choose_engine(config, args.backend, draws, task.steps)
+    certification.check(config, task, engine.backend)  # before --out is made
     make_output_folder(args.out)
     if chosen.taken:
         print(_taken_text(chosen.taken, args.gains))
     if chosen.notice:
         print(f"exojax certify: {chosen.notice}", file=sys.stderr)
-    c = certification.certify(config, gain_set, args.draws, args.margins, task=task)
+    # Asked again inside, where the certificate records the answer: the same answer.
+    c = certification.certify(
+        config, gain_set, draws, args.margins, task=task, backend=args.backend
+    )
     c.update(chosen.record())
     command_line = " ".join(["python -m exojax certify", *sys.argv[2:]])
     traces = certification.worst_traces(config, gain_set, c, task)
@@ -379,6 +393,8 @@ def certify(args) -> int:
         f"{c['passed']}/{c['draws']} worlds pass ({c['pass_rate']:.1%}), 95 % lower bound "
         f"{c['lower_bound_95']:.3f} -> {args.out}/certificate.json"
     )
+    if args.backend != "mujoco":
+        print(f"engine: {c['engine']} ({c['engine_why']})")
     return 0
 
 

@@ -5,7 +5,9 @@ from `[uncertainty]`'s ranges, against `[certify]`'s criteria, with the pass rat
 from exojax.certify.score import (  # noqa: F401
     certify,
     check,
+    choose_engine,
     judge,
     world_metrics,
+    world_metrics_mjx,
     worst_traces,
 )

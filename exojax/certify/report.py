@@ -57,7 +57,7 @@ def markdown(c: dict, command: str = "") -> str:
         "Clopper-Pearson bound; Clopper & Pearson 1934, Biometrika 26:404).",
         "",
         f"Worlds: {c['draws']} drawn from `[uncertainty]`'s ranges with seed {c['seed']} "
-        "as certify's own (never a tune's worlds); the C engine, "
+        f"as certify's own (never a tune's worlds); {_engine(c)}, "
         f"{c['steps']} steps of {c['dt'] * 1e3:g} ms, the evaluation noise stream.",
     ]
     if c["nominal_ranges"]:
@@ -104,6 +104,15 @@ def markdown(c: dict, command: str = "") -> str:
         )
     lines += table(header, rows)
     return "\n".join(lines) + "\n"
+
+
+def _engine(c: dict) -> str:
+    """Which engine scored the worlds, in words (a certificate written before MJX could has
+    the C engine's)."""
+    if c.get("engine", "mujoco") == "mujoco":
+        return "the C engine"
+    where = f"{c.get('mjx_impl', 'jax')}, {c.get('device', 'its device')}"
+    return f"MJX ({where}; the worst worlds' traces on the C engine)"
 
 
 def _param(value) -> str:

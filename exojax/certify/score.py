@@ -3,9 +3,14 @@ bound. Pure: no file is read or written here (`exojax.certify.report` writes the
 
 The worlds are `exojax.body.uncertainty`'s, drawn from (seed, `CERTIFY`, i): never those a tune
 drew (`TUNING`), whatever the seeds, and the first n of a larger draw are the same n worlds. Each
-world is simulated once on the C engine, all of them in batches over every core (the batch runs
-each world on its own compiled model, `mujoco.batch.Batch.set_models`, as the cohort's patients
-are), on the evaluation noise stream. Per world:
+world is simulated once, on the evaluation noise stream, on one of two engines:
+- the C engine (the default): in batches over every core, each world on its own compiled model
+  (`mujoco.batch.Batch.set_models`, as the cohort's patients are);
+- MJX: the N worlds as one batch of scenarios (`exojax.engines.mjx.scenarios`, the batch a robust
+  tune scores its worlds in and a cohort its patients), split over every local device, the
+  metrics reduced inside the rollout's scan (`rollout_mjx.make_rollout(stats=True)`), so only
+  (N, 6) numbers come back; worlds of their own loop (delay, noise) stay on the C engine.
+Per world:
 - ITAE: the objective as a tune scores it, summed over the gain groups (+inf diverged);
 - max error: the largest |reference - angle| of any joint at any sample, deg;
 - diverged: the rollout left the reference past `[control] max_error`, or failed;
@@ -24,13 +29,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
 from exojax.body import uncertainty
-from exojax.config import Config, build_task
+from exojax.config import Config, build_task, require_mjx_impl
 from exojax.core import metrics as core_metrics
 from exojax.core import risk
+from exojax.engines import choice as engine_choice
 from exojax.engines.mujoco import rollout as rollout_mujoco
 
 # Worlds simulated together, recorded without the replay state (the loading traces' fields,
@@ -38,15 +45,21 @@ from exojax.engines.mujoco import rollout as rollout_mujoco
 # The recording call's peak (tracemalloc, 16 worlds x 1000 steps): 5.9 MB without them, 50 MB
 # with, so about 94 MB instead of 800 MB for a chunk of 64 worlds over 4000 steps.
 CHUNK = 64
+# Worlds of one MJX call. A world's device arrays are its model's stacked leaves (about 3 kB)
+# and the rollout's carry (one mjx.Data, about 13 kB) and nothing per step, so 1000 worlds are
+# a few tens of MB: one call. Past this count the worlds run in calls of this many each, one
+# stacked batch and one compile a call.
+MJX_CHUNK = 8192
 CONFIDENCE = 0.95
 WORST_LISTED = 10
+METRICS = ("itae", "max_error_deg", "diverged", "saturation")
 
 
 def world_metrics(tasks, gains: np.ndarray, nthread: int = 0, chunk: int = CHUNK) -> dict:
     """Each world's metrics of one gain set (K, 3): {"itae", "max_error_deg", "diverged",
     "saturation"}, arrays (n,), world i on tasks[i] (one structure, step and horizon)."""
     gains = np.asarray(gains, float)
-    out = {k: [] for k in ("itae", "max_error_deg", "diverged", "saturation")}
+    out = {k: [] for k in METRICS}
     for start in range(0, len(tasks), chunk):
         part = tuple(tasks[start : start + chunk])
         n = len(part)
@@ -64,6 +77,50 @@ def world_metrics(tasks, gains: np.ndarray, nthread: int = 0, chunk: int = CHUNK
         out["diverged"].append(~np.isfinite(itae))
         out["saturation"].append(at_limit.any(axis=-1).mean(axis=0))
     return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def world_metrics_mjx(
+    tasks, gains: np.ndarray, impl: str = "jax", chunk: int = MJX_CHUNK
+) -> tuple[dict, dict]:
+    """`world_metrics` on MJX, and the seconds it took: ({"itae", "max_error_deg", "diverged",
+    "saturation"} arrays (n,), {"put_s", "compile_s", "run_s"} summed over the calls).
+
+    World i is scenario i of one batch (particle axis 1), `tasks` all of one loop.
+
+    Raises:
+        ScenarioError: worlds of their own loop (delay, noise), which one MJX program cannot run.
+    """
+    # MJX loads only where it runs.
+    from exojax.engines import scenarios  # noqa: PLC0415
+    from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
+
+    gains = np.asarray(gains, float)
+    out = {k: [] for k in METRICS}
+    seconds = dict.fromkeys(("put_s", "compile_s", "run_s"), 0.0)
+    for start in range(0, len(tasks), chunk):
+        part = scenarios.stack(tasks[start : start + chunk])
+        if scenarios.loops_differ(part.tasks):
+            raise scenarios.ScenarioError(MJX_ONE_LOOP)
+        n = len(part)
+        began = time.perf_counter()
+        score = scenarios_mjx.make_evaluator(part, impl, batch=1, stats=True)
+        seconds["put_s"] += time.perf_counter() - began
+        grid = np.broadcast_to(gains, (n, 1, *gains.shape))
+        (itae, worst, limited), took = score.timed(grid)
+        for key, value in took.items():
+            seconds[key] += value
+        itae = itae[:, 0].sum(axis=-1)
+        out["itae"].append(itae)
+        out["max_error_deg"].append(np.degrees(worst[:, 0].max(axis=-1)))
+        out["diverged"].append(~np.isfinite(itae))
+        out["saturation"].append(limited[:, 0] / part.steps)
+    return {k: np.concatenate(v) for k, v in out.items()}, seconds
+
+
+MJX_ONE_LOOP = (
+    "uncertainty.delay_periods and uncertainty.noise_std give each world its own loop, which "
+    "MJX cannot batch: certify them with --backend mujoco, or keep them nominal"
+)
 
 
 def world_margins(tasks, gain_set, period: float, zn_config) -> dict:
@@ -108,15 +165,33 @@ def judge(metrics: dict, criteria) -> tuple[np.ndarray, list[list[str]]]:
     return np.array([not f for f in failed], dtype=bool), failed
 
 
-def check(config: Config, task) -> None:
-    """Refuse, before any world runs, what certify cannot run on this task: a range its model
-    gives nothing to act on, worlds of their own loop without the native loop.
+def check(config: Config, task, backend: str = "mujoco") -> None:
+    """Refuse, before any world runs, what certify cannot run on this task on `backend` (as
+    `choose_engine` answers it): a range its model gives nothing to act on, worlds of their own
+    loop without the native loop or on MJX, MJX's warp implementation without warp-lang.
 
     Raises:
-        ModelError, ScenarioError: one line each (`exojax.runs.command.USER_ERRORS`).
+        ModelError, ScenarioError, ConfigError: one line each
+            (`exojax.runs.command.USER_ERRORS`).
     """
+    from exojax.engines.batch import ScenarioError  # noqa: PLC0415
+
     uncertainty.check_model(task.mj_model, config.uncertainty)
-    rollout_mujoco.require_world_loops(config.uncertainty.varies_loop)
+    if backend == "mjx":
+        if config.uncertainty.varies_loop:
+            raise ScenarioError(MJX_ONE_LOOP)
+        require_mjx_impl(config.run.mjx_impl)
+    else:
+        rollout_mujoco.require_world_loops(config.uncertainty.varies_loop)
+
+
+def choose_engine(config: Config, backend: str, draws: int, steps: int) -> engine_choice.Choice:
+    """The engine certify runs on: the one asked for ("mjx", "mujoco"), or for "auto" the one
+    predicted to finish `draws` rollouts of `steps` first (`exojax.engines.choice.pick`, one
+    call); worlds of their own loop run on the C engine alone, so "auto" takes it for them."""
+    if backend == "auto" and config.uncertainty.varies_loop:
+        return engine_choice.Choice("mujoco", "the worlds have their own loop: the C engine", {})
+    return engine_choice.pick(backend, config.run.mjx_impl, draws, steps, 1)
 
 
 def certify_seed(config: Config) -> int:
@@ -132,21 +207,33 @@ def certify(
     with_margins: bool = False,
     nthread: int = 0,
     task=None,
+    backend: str = "mujoco",
 ) -> dict:
     """The certificate of one gain set (a `GainSet`) on `draws` fresh worlds (None:
     `[certify] draws`): the worlds, their metrics, the pass rate and its bound, the worst.
 
     Args:
         task: the nominal task (a gains file's controller applied); None builds the config's.
+        backend: the worlds' engine, "mujoco" (the C engine), "mjx" or "auto"
+            (`choose_engine`); the worst worlds' traces are the C engine's whichever it is.
     """
     draws = config.certify.draws if draws is None else draws
     seed = certify_seed(config)
     task = build_task(config) if task is None else task
-    check(config, task)
+    choice = choose_engine(config, backend, draws, task.steps)
+    check(config, task, choice.backend)
+    began = time.perf_counter()
     worlds, tasks = uncertainty.worlds_of(
         task, config.uncertainty, seed, uncertainty.CERTIFY, draws
     )
-    metrics = world_metrics(tasks, gain_set.values, nthread)
+    seconds = {"worlds_s": time.perf_counter() - began}
+    began = time.perf_counter()
+    if choice.backend == "mjx":
+        metrics, parts = world_metrics_mjx(tasks, gain_set.values, config.run.mjx_impl)
+        seconds.update(parts)
+    else:
+        metrics = world_metrics(tasks, gain_set.values, nthread)
+    seconds["metrics_s"] = time.perf_counter() - began
     if with_margins:
         metrics.update(world_margins(tasks, gain_set, config.gait.period, config.zn))
     passed, failed = judge(metrics, config.certify)
@@ -166,7 +253,11 @@ def certify(
         "draws": draws,
         "seed": seed,
         "purpose": "certify (worlds drawn apart from any tune's)",
-        "engine": "mujoco",
+        "engine": choice.backend,
+        "engine_why": choice.reason,
+        "device": engine_choice.device_name(choice.backend),
+        **({"mjx_impl": config.run.mjx_impl} if choice.backend == "mjx" else {}),
+        "seconds": seconds,
         "steps": int(task.steps),
         "dt": task.dt,
         "uncertainty": dataclasses.asdict(config.uncertainty),

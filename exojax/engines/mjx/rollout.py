@@ -136,7 +136,11 @@ MATMUL_PRECISION = "highest"
 
 
 def make_rollout(
-    task: Task, record: bool = False, unroll: int = 1, precision: str = MATMUL_PRECISION
+    task: Task,
+    record: bool = False,
+    unroll: int = 1,
+    precision: str = MATMUL_PRECISION,
+    stats: bool = False,
 ):
     """A pure `rollout(device, gains (K, 3)) -> ITAE (K,)` (and traces when `record`), K = 3 or 6.
 
@@ -150,7 +154,16 @@ def make_rollout(
     `unroll` physics steps share one iteration of the compiled loop (fewer loop trips and
     kernel launches on a GPU, a larger program to compile). `precision` is JAX's matmul
     precision while tracing (`jax.default_matmul_precision`); "default" leaves it to XLA.
+
+    `stats` (not with `record`) makes it `rollout(device, gains) -> (ITAE (K,), max_error (6,),
+    limit_samples ())`: each joint's largest |q_ref - q| over the samples (rad, NaN skipped as
+    NumPy's nanmax skips it) and the samples at which some joint's held command sits at its
+    torque limit (`metrics.at_limit`), what certify reads of a world (`exojax.certify.score`);
+    two reductions in the scan's carry, so no trace of the horizon is kept. Without it the
+    program is the one it was.
     """
+    if stats and record:
+        raise ValueError("stats and record are two outputs of one rollout: ask for one")
     qpos_adr = np.asarray(task.adr.qpos)
     act_adr = np.asarray(task.adr.actuator)
     dt, control, loop = task.dt, task.control, task.loop
@@ -209,6 +222,10 @@ def make_rollout(
             if counted:  # int32: exact to 2^31 steps, where float32 would stop at 2^24
                 at_limit = carry[8] + metrics.at_limit(u, device.limit).astype(jnp.int32)
                 new = (*new, at_limit)
+            if stats:  # the sample's error and held command, as the C engine records them
+                worst, limited = carry[-2:]
+                any_limit = metrics.at_limit(u, device.limit).any().astype(jnp.int32)
+                new = (*new, jnp.fmax(worst, abs_e), limited + any_limit)
             return new, out
 
         q0 = device.data0.qpos[qpos_adr]
@@ -226,6 +243,8 @@ def make_rollout(
         )
         if counted:
             carry = (*carry, jnp.zeros(error0.shape, jnp.int32))
+        if stats:
+            carry = (*carry, jnp.zeros_like(error0), jnp.array(0, jnp.int32))
         steps = jnp.arange(device.qref.shape[0])
         final, out = jax.lax.scan(body, carry, (device.qref, steps), unroll=unroll)
         itae, effort, diverged = final[3], final[4], final[7]
@@ -235,6 +254,8 @@ def make_rollout(
             score = metrics.limited(score, final[8], device.qref.shape[0], max_fraction, jnp)
         score = jnp.where(diverged, jnp.inf, score)
         counts = (final[8],) if counted else ()  # the steps at the limit, where counted
+        if stats:
+            return score, final[-2], final[-1]
         return (score, (*out, effort, *counts)) if record else score
 
     return rollout

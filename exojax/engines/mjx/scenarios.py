@@ -33,8 +33,10 @@ program is reused (`with_noise`).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import time
 from typing import NamedTuple
 
 import jax
@@ -60,6 +62,17 @@ def _same(a, b) -> bool:
     if a.shape != b.shape or a.dtype != b.dtype:
         return False
     return bool(np.array_equal(a, b, equal_nan=np.issubdtype(a.dtype, np.inexact)))
+
+
+def _all_same(rows: np.ndarray, column: list) -> bool:
+    """Whether every row of `rows` (the stacked `column`) equals the first, as `_same` has it:
+    the same dtype, NaN equal to NaN."""
+    if any(c.dtype != column[0].dtype for c in column):
+        return False
+    equal = rows == rows[:1]
+    if np.issubdtype(rows.dtype, np.inexact):
+        equal |= np.isnan(rows) & np.isnan(rows[:1])
+    return bool(equal.all())
 
 
 # Static (NumPy) model fields may differ across scenarios only where the rollout never reads
@@ -141,14 +154,17 @@ def stack_devices(devices, mj_models=None) -> Stacked:
     host = jax.device_get(list(leaves))  # one transfer, for the comparison
     stacked, axes = [], []
     for i, first in enumerate(leaves[0]):
-        column = [h[i] for h in host]
-        if all(_same(column[0], c) for c in column[1:]):
+        column = [np.asarray(h[i]) for h in host]
+        if any(c.shape != column[0].shape for c in column):
+            raise ValueError(f"scenarios' leaf {i} differs in shape: {column[0].shape}")
+        # One comparison of the stacked column, not S - 1 of their own: a thousand worlds'
+        # two hundred leaves are then a fraction of a second, not most of a minute.
+        rows = np.stack(column)
+        if _all_same(rows, column):
             stacked.append(first)
             axes.append(None)
             continue
-        if any(np.shape(c) != np.shape(column[0]) for c in column):
-            raise ValueError(f"scenarios' leaf {i} differs in shape: {np.shape(column[0])}")
-        stacked.append(jnp.asarray(np.stack(column)))
+        stacked.append(jnp.asarray(rows))
         axes.append(0)
     unflatten = functools.partial(jax.tree_util.tree_unflatten, treedefs[0])
     return Stacked(unflatten(stacked), unflatten(axes), len(devices))
@@ -165,10 +181,31 @@ def put(scenarios, impl: str = "jax", worlds: int | None = None) -> Stacked:
 
     `worlds` is the simulations of one call (scenarios x particles, padding included), which
     the warp implementation sizes its contact buffer for.
+
+    On an accelerator the JAX implementation's scenarios are put and stacked in the host's
+    memory and the stacked arrays moved once: each scenario's model is some two hundred small
+    arrays, and a thousand worlds put on the card one by one, then read back to be compared,
+    are that many small transfers each way.
     """
     tasks = scenarios.tasks
-    once = {id(t): rollout_mjx.put(t, impl, worlds) for t in tasks}  # a task repeated: one put
-    return stack_devices([once[id(t)] for t in tasks], [t.mj_model for t in tasks])
+    host = _staging_device() if impl == "jax" else None
+    with contextlib.nullcontext() if host is None else jax.default_device(host):
+        once = {id(t): rollout_mjx.put(t, impl, worlds) for t in tasks}  # a task repeated: one put
+        stacked = stack_devices([once[id(t)] for t in tasks], [t.mj_model for t in tasks])
+    if host is None:
+        return stacked
+    return stacked._replace(device=jax.device_put(stacked.device, jax.devices()[0]))
+
+
+def _staging_device():
+    """The host's JAX device where the default one is an accelerator; None where the default
+    is the host (nothing to stage) or JAX was started without its CPU platform."""
+    if jax.devices()[0].platform == "cpu":
+        return None
+    try:
+        return jax.devices("cpu")[0]
+    except RuntimeError:
+        return None
 
 
 def pad_scenarios(stacked: Stacked, count: int) -> Stacked:
@@ -245,7 +282,8 @@ def split_program(program, stacked: Stacked, mesh, split_axis: int, inner: bool)
         program,
         mesh=mesh,
         in_specs=(specs, sharding.spec(4, split_axis)),
-        out_specs=sharding.spec(3, split_axis),
+        # A prefix: every output's leading axes are the (scenario, particle) batch.
+        out_specs=sharding.spec(2, split_axis),
         # MJX's conditionals mix per-device and shared values in ways the replication check
         # refuses; the program holds no collective for it to guard.
         check_vma=False,
@@ -259,12 +297,17 @@ def make_evaluator(
     """`score(gains (S, P, K, 3), stream=None) -> ITAE (S, P, K)` (NumPy) in one program over
     all scenarios; `stream` is the measurement noise's (`Task.noise`), None the evaluation one.
 
+    With `stats=True` (a rollout option) the answer is the rollout's three, each (S, P, ...):
+    ITAE (S, P, K), max error (S, P, 6), samples at a limit (S, P). `score.timed(gains,
+    stream=None)` gives (that answer, {"compile_s", "run_s"}): the call compiled ahead of time,
+    then run, each timed (host arrays out, so the run's time includes the device's work).
+
     Args:
         scenarios: `exojax.engines.batch.Scenarios`.
         impl: MJX's implementation, "jax" or "warp".
         batch: particles per scenario of a call (P); the warp implementation needs it.
         devices: JAX devices to split the batch over; None takes all of them.
-        rollout_options: `unroll`, `precision` for `rollout_mjx.make_rollout`.
+        rollout_options: `unroll`, `precision`, `stats` for `rollout_mjx.make_rollout`.
 
     Raises:
         ValueError: warp without `batch`; gains not (S, P, K, 3) (at the call).
@@ -320,13 +363,27 @@ def make_evaluator(
         fn, device = placed(scenario_count, split_axis, stream)
         return fn, device, jax.device_put(gains, sharding.split(mesh, 4, split_axis))
 
+    def answer(out, p: int):
+        """The program's outputs on the host as (S, P, ...), padding dropped."""
+
+        def one(x):
+            x = sharding.to_host(x).astype(float)
+            return (x.swapaxes(0, 1) if inner else x)[:n, :p]
+
+        return jax.tree.map(one, out)
+
     def score(gains, stream=None):
-        p = np.shape(gains)[1]
         fn, device, placed_gains = call(gains, stream)
-        out = sharding.to_host(fn(device, placed_gains)).astype(float)
-        if inner:
-            out = out.swapaxes(0, 1)
-        return out[:n, :p]
+        return answer(fn(device, placed_gains), np.shape(gains)[1])
+
+    def timed(gains, stream=None):
+        fn, device, placed_gains = call(gains, stream)
+        start = time.perf_counter()
+        compiled = fn.lower(device, placed_gains).compile()
+        compiled_at = time.perf_counter()
+        out = answer(compiled(device, placed_gains), np.shape(gains)[1])
+        seconds = {"compile_s": compiled_at - start, "run_s": time.perf_counter() - compiled_at}
+        return out, seconds
 
     def collectives(gains, stream=None) -> dict:
         """The cross-device operations XLA compiled into the call that scores `gains`
@@ -335,4 +392,5 @@ def make_evaluator(
         return sharding.collectives(fn.lower(device, placed_gains).compile().as_text())
 
     score.collectives = collectives
+    score.timed = timed
     return score
