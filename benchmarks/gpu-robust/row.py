@@ -76,8 +76,10 @@ def certify_row(run: pathlib.Path) -> dict:
     cert = _json(run / "certificate.json")
     if cert is None:
         return {"finished": False}
-    keys = ("draws", "steps", "dt", "engine", "passed", "pass_rate", "lower_bound_95")
+    keys = ("draws", "steps", "dt", "engine", "device", "passed", "pass_rate", "lower_bound_95")
     row = {"finished": True, **{k: cert.get(k) for k in keys}}
+    # The certificate's own split (worlds drawn, put, compile, run), where it has one.
+    row["seconds"] = cert.get("seconds")
     row["failures_by_criterion"] = cert.get("failures_by_criterion")
     row["itae_median"] = cert.get("summary", {}).get("itae", {}).get("median")
     row["max_error_deg_median"] = cert.get("summary", {}).get("max_error_deg", {}).get("median")
