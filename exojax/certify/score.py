@@ -45,11 +45,13 @@ from exojax.engines.mujoco import rollout as rollout_mujoco
 # The recording call's peak (tracemalloc, 16 worlds x 1000 steps): 5.9 MB without them, 50 MB
 # with, so about 94 MB instead of 800 MB for a chunk of 64 worlds over 4000 steps.
 CHUNK = 64
-# Worlds of one MJX call. A world's device arrays are its model's stacked leaves (about 3 kB)
-# and the rollout's carry (one mjx.Data, about 13 kB) and nothing per step, so 1000 worlds are
-# a few tens of MB: one call. Past this count the worlds run in calls of this many each, one
-# stacked batch and one compile a call.
-MJX_CHUNK = 8192
+# Worlds of one MJX call. A world's arrays are its model's stacked leaves (about 3 kB), the
+# rollout's carry (one mjx.Data, about 13 kB) and the step's temporaries, none of them per step
+# of the horizon (the scan keeps no trace): 1000 worlds of 200 steps peaked at 4 GB resident on
+# the CPU, program and compiler included, so 1000 worlds are one call on a 78 GiB card. Past
+# this count the worlds run in calls of this many each (about 16 GB at that rate), one stacked
+# batch and one compile a call.
+MJX_CHUNK = 4096
 CONFIDENCE = 0.95
 WORST_LISTED = 10
 METRICS = ("itae", "max_error_deg", "diverged", "saturation")
