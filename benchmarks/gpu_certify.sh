@@ -85,6 +85,10 @@ case $stage in
     rm -f "$out/mjx_warm-certificate.json"
     ;;
   c)
+    if [ ! -f "$runs/mjx_cold/certificate.json" ]; then
+      echo "== c: no MJX certificate to compare (run the mjx stage first)" | tee -a "$log"
+      exit 1
+    fi
     certify c_first mujoco "$compare" "${C_LIMIT:-120}"
     "$py" "$here/compare.py" --certificate "$runs/mjx_cold/certificate.json" \
       --reference "$runs/c_first/certificate.json" --out "$out/compare.json" 2>&1 | tee -a "$log"
