@@ -330,3 +330,39 @@ def test_warp_stacked_matches_the_c_engine_per_scenario(cohort):
     pytest.importorskip("warp")
     score = scenarios.make_evaluator(cohort, "mjx", impl="warp", batch=PARTICLES)
     np.testing.assert_allclose(score(GAINS), scenarios.evaluate(cohort, GAINS), rtol=1e-3)
+
+
+def test_warps_dof_length_may_differ_only_while_nothing_sleeps():
+    """Warp's per-dof length differs between subjects and is read only for sleeping: one program
+    takes scenarios that differ in it (scenario 0's is used), unless a model enables sleep."""
+    import mujoco  # noqa: PLC0415
+
+    from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
+
+    class Replaceable:  # MJX's dataclasses' replace
+        def replace(self, **changes):
+            return dataclasses.replace(self, **changes)
+
+    @dataclasses.dataclass(frozen=True)
+    class Impl(Replaceable):
+        dof_length: np.ndarray
+
+    @dataclasses.dataclass(frozen=True)
+    class Model(Replaceable):
+        _impl: Impl
+
+    @dataclasses.dataclass(frozen=True)
+    class Device:
+        mjx_model: Model
+
+        def _replace(self, **changes):
+            return dataclasses.replace(self, **changes)
+
+    xml = "<mujoco><worldbody><body><joint/><geom size='.1'/></body></worldbody></mujoco>"
+    awake, sleeping = (mujoco.MjModel.from_xml_string(xml) for _ in range(2))
+    sleeping.opt.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
+    devices = [Device(Model(Impl(np.array([0.4 + i])))) for i in range(2)]
+    aligned = scenarios_mjx._align_static(devices, [awake, awake])
+    assert [d.mjx_model._impl.dof_length.tolist() for d in aligned] == [[0.4], [0.4]]
+    with pytest.raises(ValueError, match="dof_length"):
+        scenarios_mjx._align_static(devices, [awake, sleeping])

@@ -77,8 +77,20 @@ def _all_same(rows: np.ndarray, column: list) -> bool:
 
 # Static (NumPy) model fields may differ across scenarios only where the rollout never reads
 # them: a static field is part of the program, not an argument, and cannot be stacked. MJX
-# reads geom_rbound_hfield only to size height-field collisions.
-_UNREAD_STATIC = {("_impl", "geom_rbound_hfield"): "height fields"}
+# reads geom_rbound_hfield only to size height-field collisions; Warp's kernels read dof_length
+# (a length per dof from the segments, so it differs between subjects) only to weigh velocities
+# for sleeping (mujoco_warp's sleep.py), which runs only with opt.enableflags' mjENBL_SLEEP.
+_UNREAD_STATIC = {
+    ("_impl", "geom_rbound_hfield"): "height fields",
+    ("_impl", "dof_length"): "sleeping",
+}
+
+
+def _read(path: tuple[str, ...], mj_model) -> bool:
+    """Whether the rollout reads the unread-listed static field `path` on this model after all."""
+    if _UNREAD_STATIC[path] == "height fields":
+        return bool((mj_model.geom_type == mujoco.mjtGeom.mjGEOM_HFIELD).any())
+    return bool(mj_model.opt.enableflags & mujoco.mjtEnableBit.mjENBL_SLEEP)
 
 
 def _static_differences(a, b, path=()) -> list[tuple[str, ...]]:
@@ -115,9 +127,8 @@ def _align_static(devices: list, mj_models) -> list:
     aligned = [devices[0]]
     for i, (device, mj_model) in enumerate(zip(devices[1:], mj_models[1:], strict=True), 1):
         mjx_model = device.mjx_model
-        hfield = (mj_model.geom_type == mujoco.mjtGeom.mjGEOM_HFIELD).any()
         for path in _static_differences(first, mjx_model):
-            if path not in _UNREAD_STATIC or hfield:
+            if path not in _UNREAD_STATIC or _read(path, mj_model) or _read(path, mj_models[0]):
                 raise ValueError(
                     f"scenario {i}'s MJX model differs from scenario 0's in the static field "
                     f"{'.'.join(path)}, which one program cannot vary"
