@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from exojax import cli, config
+from exojax.body import task
 from exojax.control import margin_floor, margins
 from exojax.core import gainset
 from exojax.core.joints import JOINT_KINDS
@@ -104,6 +105,23 @@ def test_the_factor_is_one_inside_the_floor_and_above_one_past_it(loops):
     # One floor alone: the phase floor off, Z-N's large gain margins meet 6 dB.
     gm_only = margin_floor.MarginFloor(loops, margin_floor.Floor(6.0, 0.0))
     np.testing.assert_array_equal(gm_only.factor(ZN[None]), np.ones((1, 3)))
+    # A harder floor ([control] margin_floor_weight): the same shortfall, ten times the weight.
+    hard = margin_floor.MarginFloor(loops, margin_floor.Floor(6.0, 30.0, 100.0))
+    np.testing.assert_allclose(hard.factor(ZN[None])[0] - 1, 10 * (zn_factor - 1))
+    np.testing.assert_array_equal(hard.factor(calm[None]), np.ones((1, 3)))
+
+
+def test_the_floors_weight_is_the_configs(tmp_path, capsys):
+    """`[control] margin_floor_weight` reaches the floor; not positive: one line, exit 2."""
+    control = dataclasses.replace(task.ControlConfig(), margin_floor_weight=50.0)
+    assert margin_floor.floor_of(control).weight == 50.0
+    assert margin_floor.floor_of(task.ControlConfig()).weight == margin_floor.WEIGHT
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[control]\nmin_phase_margin_deg = 30.0\nmargin_floor_weight = 0.0\n")
+    code = cli.main(["tune", "--config", str(bad), "--out", str(tmp_path / "run")])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith(": control.margin_floor_weight must be positive"), err
 
 
 def test_separate_sides_take_each_joints_own_loops(loops):

@@ -44,6 +44,9 @@ class ControlConfig:
     # 0 switches a floor off; 6 dB and 30 deg are the usual design floors (exojax.control.margins).
     min_gain_margin_db: float = 0.0
     min_phase_margin_deg: float = 0.0
+    # How hard the floors hold: the factor's growth per unit of relative shortfall
+    # (exojax.control.margin_floor's WEIGHT, 10, by default); larger holds a set nearer the floor.
+    margin_floor_weight: float = 10.0
     # A floor under the steps at a torque limit (exojax.core.metrics.limit_factor): a joint kind
     # whose worse joint spends more than this fraction of the horizon's steps at its limit has
     # its score multiplied by a factor growing with the excess, in every engine. 0: off.

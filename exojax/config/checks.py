@@ -423,6 +423,10 @@ def validate(config: Config) -> Config:
             for key in ("min_gain_margin_db", "min_phase_margin_deg")
         ),
         (
+            config.control.margin_floor_weight > 0,
+            "control.margin_floor_weight must be positive",
+        ),
+        (
             0 <= config.control.max_limit_fraction < 1,
             "control.max_limit_fraction must be 0 (off) or a fraction within (0, 1)",
         ),

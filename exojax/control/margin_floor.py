@@ -12,9 +12,10 @@ s_gm likewise in dB, PM and GM the worst margins of the kind's loops over the po
 legs where the kind's set is shared), and s = 1 for each floor where any of those loops is
 unstable: f is 1 where the floors are met and grows with the shortfall. An L1 penalty like this
 one keeps the optimum on the floor only where its weight exceeds what ITAE gains per unit of
-margin given up; WEIGHT is a choice, not that bound, so a set a little below a floor can still
-win where its ITAE is far lower (in the reduced methods study, 1 or 2 of each method's 10 sets
-ended at 27.6 to 30 deg against a 30 deg floor). `result.json`'s `margin_floor.met` tells.
+margin given up; WEIGHT is a choice, not that bound (`[control] margin_floor_weight` sets
+another), so a set a little below a floor can still win where its ITAE is far lower (in the
+reduced methods study, 1 or 2 of each method's 10 sets ended at 27.6 to 30 deg against a 30 deg
+floor). `result.json`'s `margin_floor.met` tells.
 
 The loops are those of `exojax.control.margins`, which do not depend on the gains: each joint's
 plant at each pose is linearised and sampled at the control period once
@@ -50,6 +51,7 @@ class Floor(NamedTuple):
 
     min_gain_margin_db: float = 0.0
     min_phase_margin_deg: float = 0.0
+    weight: float = WEIGHT  # the factor's growth per unit of shortfall (`[control]`'s)
 
     @property
     def on(self) -> bool:
@@ -82,7 +84,11 @@ class Loops(NamedTuple):
 
 def floor_of(control) -> Floor:
     """The floor a `task.ControlConfig` sets."""
-    return Floor(float(control.min_gain_margin_db), float(control.min_phase_margin_deg))
+    return Floor(
+        float(control.min_gain_margin_db),
+        float(control.min_phase_margin_deg),
+        float(control.margin_floor_weight),
+    )
 
 
 def make_loops(
@@ -328,7 +334,8 @@ def worst(loops: Loops, gains) -> Worst:
 
 def shortfall_factor(floor: Floor, found: Worst) -> np.ndarray:
     """(n, K) the penalty factor of worst margins against the floor: 1 where both are met and
-    the loops stable, 1 + WEIGHT (s_gm + s_pm) otherwise (see the module docstring)."""
+    the loops stable, 1 + weight (s_gm + s_pm) otherwise (see the module docstring; the weight
+    is the floor's, WEIGHT unless `[control] margin_floor_weight` says otherwise)."""
     total = np.zeros(np.shape(found.stable))
     for limit, value in (
         (floor.min_gain_margin_db, found.gain_margin_db),
@@ -337,7 +344,7 @@ def shortfall_factor(floor: Floor, found: Worst) -> np.ndarray:
         if limit > 0:
             short = np.clip((limit - value) / limit, 0.0, 1.0)
             total += np.where(found.stable, short, 1.0)
-    return 1.0 + WEIGHT * total
+    return 1.0 + floor.weight * total
 
 
 class MarginFloor:
