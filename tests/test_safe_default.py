@@ -2,6 +2,7 @@
 the 6 dB / 30 deg floor; every result.json says in `margin_check` whether its set meets a floor
 (the run's own, else the design floor), and the tune says so in one line when it is missed."""
 
+import dataclasses
 import json
 import pathlib
 import tomllib
@@ -38,10 +39,15 @@ MEETING = {"hip": _group(9.0, 31.0), "knee": _group(20.0, 33.0), "ankle": _group
 
 
 def test_patient_config_tunes_in_the_hardware_loop_held_to_the_floor():
-    """experiments/patient.toml loads with hardware.toml's [loop] and the 6 dB / 30 deg floor."""
+    """experiments/patient.toml loads with hardware.toml's [loop] (and the velocity its law
+    reads), the law pid_controller runs and the 6 dB / 30 deg floor."""
     loaded = config.load(PATIENT)
     hardware = config.load(HARDWARE)
-    assert loaded.loop == hardware.loop != control_loop.default_loop_config()
+    assert dataclasses.replace(loaded.loop, velocity_noise_std=0.0) == hardware.loop
+    assert hardware.loop != control_loop.default_loop_config()
+    assert loaded.control.law == "ros2"
+    assert tuple(loaded.control.reference_and_state_interfaces) == ("position", "velocity")
+    assert loaded.loop.velocity_noise_std == pytest.approx(2**0.5 * 1e-4 / 1e-3, rel=0.02)
     assert (loaded.loop.timestep, loaded.loop.delay_periods) == (0.001, 1)
     assert (loaded.control.min_gain_margin_db, loaded.control.min_phase_margin_deg) == (6.0, 30.0)
     assert margin_floor.floor_of(loaded.control).on
