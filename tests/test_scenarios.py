@@ -366,3 +366,27 @@ def test_warps_dof_length_may_differ_only_while_nothing_sleeps():
     assert [d.mjx_model._impl.dof_length.tolist() for d in aligned] == [[0.4], [0.4]]
     with pytest.raises(ValueError, match="dof_length"):
         scenarios_mjx._align_static(devices, [awake, sleeping])
+
+
+def test_worlds_put_from_the_first_equal_their_own_puts():
+    """Worlds that differ in model fields are built from the first world's put with their own
+    fields, leaf for leaf what a put of each gives; a world that differs in a field the first
+    three did not vary is put in full, and is still its own."""
+    import jax  # noqa: PLC0415
+
+    from exojax.body import uncertainty  # noqa: PLC0415
+    from exojax.engines.mjx import rollout as rollout_mjx  # noqa: PLC0415
+    from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
+
+    config = cfg.load(pathlib.Path(__file__).parents[1] / "benchmarks/gpu-robust/robust.toml")
+    base = cfg.build_task(config)
+    _, tasks = uncertainty.worlds_of(base, config.uncertainty, 0, uncertainty.CERTIFY, 6)
+    tasks = list(tasks)
+    tasks[5].mj_model.geom_margin[0] += 1e-3  # a field no other world varies
+    built = scenarios_mjx._put_distinct(tasks, "jax", None)
+    assert scenarios_mjx._fields_put(tasks[:3], built[:3]) is not None  # the fast path ran
+    for task, device in zip(tasks, built, strict=True):
+        own = rollout_mjx.put(task, "jax", None)
+        same = jax.tree_util.tree_map(scenarios_mjx._same, device, own)
+        assert jax.tree_util.tree_all(same)
+    assert not scenarios_mjx._same(built[5].mjx_model.geom_margin, built[0].mjx_model.geom_margin)

@@ -201,11 +201,123 @@ def put(scenarios, impl: str = "jax", worlds: int | None = None) -> Stacked:
     tasks = scenarios.tasks
     host = _staging_device() if impl == "jax" else None
     with contextlib.nullcontext() if host is None else jax.default_device(host):
-        once = {id(t): rollout_mjx.put(t, impl, worlds) for t in tasks}  # a task repeated: one put
+        distinct = list({id(t): t for t in tasks}.values())  # a task repeated: one put
+        devices = _put_distinct(distinct, impl, worlds)
+        once = {id(t): d for t, d in zip(distinct, devices, strict=True)}
         stacked = stack_devices([once[id(t)] for t in tasks], [t.mj_model for t in tasks])
     if host is None:
         return stacked
     return stacked._replace(device=jax.device_put(stacked.device, jax.devices()[0]))
+
+
+# Worlds that differ in a few model fields (a robust tune's, certify's) are put as the first
+# world's model with those fields replaced, once three full puts have shown that every MJX leaf
+# that differs between worlds is a model field of the same name, converted as put_model converts
+# it: one `mjx.put_model` is some 30 ms of Python a world, a thousand worlds half a minute. A
+# world that differs from the first in any other field is put in full.
+_CHECKED_PUTS = 3
+
+
+def _field_names(mj_model) -> list[str]:
+    """The MjModel's numeric fields: its arrays, and its option's and statistic's fields as
+    "opt.timestep", "stat.meaninertia" (MJX's leaves of those paths)."""
+    names = []
+    for prefix, obj in (("", mj_model), ("opt.", mj_model.opt), ("stat.", mj_model.stat)):
+        for name in dir(obj):
+            value = None if name.startswith("_") else getattr(obj, name)
+            if isinstance(value, np.ndarray | float | int) and not isinstance(value, bool):
+                names.append(prefix + name)
+    return names
+
+
+def _field(mj_model, name: str) -> np.ndarray:
+    obj = mj_model
+    for part in name.split("."):
+        obj = getattr(obj, part)
+    return np.asarray(obj)
+
+
+def _put_distinct(tasks: list, impl: str, worlds: int | None) -> list:
+    """Each task's `rollout_mjx.put`, the JAX implementation's worlds beyond the first
+    `_CHECKED_PUTS` built from the first's where that is exact (`_fields_put`), else put."""
+    checked = _CHECKED_PUTS if impl == "jax" else len(tasks)
+    full = [rollout_mjx.put(t, impl, worlds) for t in tasks[:checked]]
+    if len(tasks) <= checked:
+        return full
+    fields = _fields_put(tasks[:checked], full)
+    if fields is None:
+        return full + [rollout_mjx.put(t, impl, worlds) for t in tasks[checked:]]
+    names = _field_names(tasks[0].mj_model)
+    mapped = set(fields.values())
+    rest = [n for n in names if n not in mapped]
+
+    def others(mj_model) -> bytes:  # every field not replaced, as one comparable string
+        return b"".join(_field(mj_model, n).tobytes() for n in rest)
+
+    first = others(tasks[0].mj_model)
+    out = list(full)
+    for t in tasks[checked:]:
+        same_rest = others(t.mj_model) == first
+        out.append(
+            _with_fields(full[0], t, fields) if same_rest else rollout_mjx.put(t, impl, worlds)
+        )
+    return out
+
+
+def _fields_put(tasks: list, devices: list) -> dict | None:
+    """{MJX leaf path: MjModel field} where every model leaf that differs among the fully put
+    `devices` is the same-named field of each task's MjModel as put_model converts it (and the
+    rest of each Device is what `_with_fields` builds from the first); None where not."""
+    base = devices[0]
+    flat0 = jax.tree_util.tree_flatten_with_path(base.mjx_model)[0]
+    fields = {}
+    for other in devices[1:]:
+        flat = jax.tree_util.tree_flatten_with_path(other.mjx_model)[0]
+        for (path, a), (_, b) in zip(flat0, flat, strict=True):
+            if not _same(a, b):
+                names = [getattr(k, "name", None) for k in path]
+                fields[tuple(names)] = None if None in names else ".".join(names)
+    known = set(_field_names(tasks[0].mj_model))
+    if any(name not in known for name in fields.values()):  # `_impl`'s derived fields among them
+        return None
+    for t, device in zip(tasks, devices, strict=True):
+        built = _with_fields(base, t, fields)
+        # The static fields (the trees' metadata) too: subjects of their own segments differ there.
+        if jax.tree_util.tree_structure(built) != jax.tree_util.tree_structure(device):
+            return None
+        if not jax.tree_util.tree_all(jax.tree_util.tree_map(_same, built, device)):
+            return None
+    return fields
+
+
+def _with_fields(base, task, fields: dict):
+    """`base` (the first world's Device) with `task`'s model fields `fields` replaced, its
+    initial state, reference, limits, noise and velocity reference its own (as `put` sets them)."""
+    model = base.mjx_model
+    top, nested = {}, {}
+    for path, name in fields.items():
+        leaf = _get(model, path)
+        value = _field(task.mj_model, name).astype(leaf.dtype).reshape(leaf.shape)
+        if len(path) == 1:
+            top[path[0]] = value
+        else:
+            nested.setdefault(path[0], {})[path[1:]] = value
+    for head, values in nested.items():
+        part = getattr(model, head)
+        for path, value in values.items():
+            part = _replaced(part, path, value)
+        top[head] = part
+    model = model.replace(**top)
+    data0 = base.data0.replace(qpos=jnp.asarray(task.qpos0), qvel=jnp.asarray(task.qvel0))
+    velocity = task.velocity_reference if task.control.pid_law.velocity else np.zeros((0, 6))
+    return base._replace(
+        mjx_model=model,
+        data0=data0,
+        qref=jnp.asarray(task.qref),
+        limit=jnp.asarray(task.adr.torque_limit),
+        noise=jnp.asarray(task.noise()),
+        vref=jnp.asarray(velocity),
+    )
 
 
 def _staging_device():
