@@ -65,6 +65,20 @@ class ControlConfig:
     # on the error's difference over the period; ["position", "velocity"]: on the velocity error,
     # the reference's velocity (`Task.vref`) less the joint's measured velocity.
     reference_and_state_interfaces: tuple[str, ...] = pid.POSITION
+    # The "exojax" law's filter time constant tuned with the gains (as MATLAB's tunablePID tunes
+    # Tf): each gain group's Tf a fourth coordinate of the search, centred on derivative_tau and
+    # searched in log space within derivative_tau_bounds (s). False: derivative_tau for every
+    # joint, the gains alone tuned.
+    tune_derivative_tau: bool = False
+    derivative_tau_bounds: tuple[float, float] = (0.0005, 0.02)
+
+    @property
+    def tau_bounds(self) -> tuple[float, float] | None:
+        """The box of the tuned filter time constant (s), None where it is not tuned."""
+        if not self.tune_derivative_tau:
+            return None
+        low, high = self.derivative_tau_bounds
+        return float(low), float(high)
 
     @property
     def pid_law(self) -> pid.Law:

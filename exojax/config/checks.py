@@ -311,6 +311,34 @@ def _worlds_checks(config: Config) -> list[tuple[bool, str]]:
     ]
 
 
+def _tau_checks(config: Config) -> list[tuple[bool, str]]:
+    """`[control] tune_derivative_tau` and its box: the exojax law (the only one with a filter),
+    a box 0 < lo < hi holding derivative_tau (the search's centre), the log box."""
+    control = config.control
+    bounds = tuple(control.derivative_tau_bounds)
+    box_ok = len(bounds) == 2 and 0 < bounds[0] < bounds[1]
+    if not control.tune_derivative_tau:
+        return [(box_ok, "control.derivative_tau_bounds must be [lo, hi] s with 0 < lo < hi")]
+    return [
+        (box_ok, "control.derivative_tau_bounds must be [lo, hi] s with 0 < lo < hi"),
+        (
+            control.law == "exojax",
+            'control.tune_derivative_tau needs control.law = "exojax" (the ros2 law has no '
+            "derivative filter)",
+        ),
+        (
+            not box_ok or bounds[0] <= control.derivative_tau <= bounds[1],
+            "control.derivative_tau must lie within control.derivative_tau_bounds (it is the "
+            "search's centre) where control.tune_derivative_tau is on",
+        ),
+        (
+            config.swarm.space == "log",
+            'control.tune_derivative_tau needs swarm.space = "log" (the filter\'s box is '
+            "searched in log space)",
+        ),
+    ]
+
+
 def validate(config: Config) -> Config:
     """Reject values that would make the run meaningless; returns config unchanged.
 
@@ -417,6 +445,7 @@ def validate(config: Config) -> Config:
             "loop.velocity_noise_std needs control.reference_and_state_interfaces = "
             '["position", "velocity"] (no other law reads a velocity)',
         ),
+        *_tau_checks(config),
         *(
             # inf and NaN are refused by _finite_checks, first.
             (getattr(config.control, key) >= 0, f"control.{key} must be 0 (off) or positive")

@@ -55,17 +55,18 @@ def step(state: PIDState, error, gains, limit, dt: float, derivative_tau: float,
     Args:
         state: the PIDState from the previous step.
         error: (..., n) q_ref - q now.
-        gains: (..., n, 3) Kp, Ki, Kd per actuator.
+        gains: (..., n, 3) Kp, Ki, Kd per actuator, or (..., n, 4) with each actuator's filter
+            time constant Tf (s) in the fourth column (`[control] tune_derivative_tau`).
         limit: (n,) torque limit, N m.
         dt: control period, s.
-        derivative_tau: time constant of the derivative filter, s.
+        derivative_tau: time constant of the derivative filter, s, where gains have no Tf.
         xp: the array module.
 
     Returns:
         (u, state): the saturated command (..., n) and the new state.
     """
     kp, ki, kd = gains[..., 0], gains[..., 1], gains[..., 2]
-    alpha = dt / (derivative_tau + dt)
+    alpha = dt / (filter_tau(gains, derivative_tau) + dt)
     derivative = state.derivative + alpha * ((error - state.error) / dt - state.derivative)
     integral = state.integral + error * dt
     unsaturated = kp * error + ki * integral + kd * derivative
@@ -75,8 +76,16 @@ def step(state: PIDState, error, gains, limit, dt: float, derivative_tau: float,
     return u, PIDState(integral=integral, derivative=derivative, error=error)
 
 
+def filter_tau(gains, derivative_tau):
+    """The derivative filter's time constant (s): each actuator's (..., n) where the gains carry
+    it in a fourth column, else `derivative_tau` for all (the same number: a Tf column equal to
+    it everywhere gives the three-column law's alpha to the bit)."""
+    return gains[..., 3] if gains.shape[-1] == 4 else derivative_tau
+
+
 def per_actuator(gains, xp=np):
-    """Gains per actuator (..., 6, 3) from gains per group (..., K, 3).
+    """Gains per actuator (..., 6, C) from gains per group (..., K, C), C = 3 (Kp, Ki, Kd) or 4
+    (with the filter's Tf).
 
     K = 3: one gain set per joint kind (hip, knee, ankle), shared by the left and right joint.
     K = 6: one per joint, in `exojax.JOINT_NAMES` order (left and right tuned apart).
@@ -84,7 +93,7 @@ def per_actuator(gains, xp=np):
     if gains.shape[-2] == 6:
         return gains
     if gains.shape[-2] != 3:
-        raise ValueError(f"gains must be (..., 3, 3) or (..., 6, 3), got {gains.shape}")
+        raise ValueError(f"gains must be (..., 3, C) or (..., 6, C), got {gains.shape}")
     return xp.concatenate([gains, gains], axis=-2)
 
 

@@ -34,14 +34,17 @@ HELD = ABS_PREV + MAX_JOINTS  # the command at the motor, held between updates
 EFFORT = HELD + MAX_JOINTS  # the integral of (u / u_max)^2 dt
 PENDING = EFFORT + MAX_JOINTS  # (MAX_DELAY, MAX_JOINTS) the delay line, a ring of d slots
 AT_LIMIT_STEPS = PENDING + MAX_DELAY * MAX_JOINTS  # steps whose command sat at the torque limit
-USERDATA_SIZE = AT_LIMIT_STEPS + MAX_JOINTS
+# The derivative filter's alpha = control_dt / (Tf + control_dt) per joint ("exojax"): the table's
+# for every joint, or each joint's own where the gains carry its Tf (`init_userdata`).
+ALPHA = AT_LIMIT_STEPS + MAX_JOINTS
+USERDATA_SIZE = ALPHA + MAX_JOINTS
 # Tells exojax's userdata from another user's, in a callback that is process-global.
 MARKER_VALUE = 7_355_608.0
 
 # Shared table layout: a header, then (j,) qpos addresses, actuator ids, limits, the reference
 # (R, j), the measurement noise (N, j); then (j,) qvel addresses, the reference's velocity (R, j)
 # where the law reads it (else none) and the velocity's noise (Nv, j).
-HEADER = 25  # njoint, nref, dt, alpha, max_error, nqpos, nctrl,
+HEADER = 25  # njoint, nref, dt, alpha (init_userdata's default), max_error, nqpos, nctrl,
 #              control_every, delay, resolution, rate_step, nnoise, control_dt,
 #              law (0 exojax, 1 ros2), antiwindup (pid.ANTIWINDUP's index),
 #              tracking_time_constant, i_min, i_max, u_clamp_min, u_clamp_max, error_deadband,
@@ -97,7 +100,7 @@ def _control_step(
         return
     head = _carray(_as_f64_pointer(np.int64(ud[TABLE])), (HEADER,))
     n, nref = int(head[0]), int(head[1])
-    dt, alpha, max_error = head[2], head[3], head[4]
+    dt, max_error = head[2], head[4]
     every, delay, resolution, rate_step = int(head[7]), int(head[8]), head[9], head[10]
     nnoise, control_dt = int(head[11]), head[12]
     ros2, antiwindup, t_t_set = head[13] != 0.0, int(head[14]), head[15]
@@ -183,6 +186,7 @@ def _control_step(
                 ud[INTEGRAL + j] = i_term
                 ud[DERIVATIVE + j] = d_error
             else:
+                alpha = ud[ALPHA + j]  # pid.filter_tau's Tf, as init_userdata set it
                 derivative = ud[DERIVATIVE + j] + alpha * (
                     (measured - ud[ERROR + j]) / control_dt - ud[DERIVATIVE + j]
                 )
@@ -422,7 +426,9 @@ def table(loop: Loop) -> np.ndarray:
 
 
 def init_userdata(userdata: np.ndarray, table, gains: np.ndarray) -> None:
-    """Each simulation's userdata (n, nuserdata): marker, table, step 0, gains (n, j, 3).
+    """Each simulation's userdata (n, nuserdata): marker, table, step 0, gains (n, j, 3), and
+    each joint's filter alpha: the table's, or from the joint's Tf where gains are (n, j, 4)
+    (`exojax.core.pid.filter_tau`), computed as `pid.step` computes it.
 
     `table` is one table all simulations share, or a sequence of n tables, simulation i's
     first (its scenario's reference and limits). The caller keeps the tables alive.
@@ -430,11 +436,17 @@ def init_userdata(userdata: np.ndarray, table, gains: np.ndarray) -> None:
     n, j = gains.shape[:2]
     if isinstance(table, np.ndarray):
         address = float(table.ctypes.data)
+        alpha, control_dt = table[3], table[12]
     else:
         if len(table) != n:
             raise ValueError(f"one table per simulation: {len(table)} tables for {n}")
         address = np.array([t.ctypes.data for t in table], dtype=float)
+        alpha = np.array([t[3] for t in table])[:, None]
+        control_dt = np.array([t[12] for t in table])[:, None]
     userdata[:, :USERDATA_SIZE] = 0.0
     userdata[:, MARKER] = MARKER_VALUE
     userdata[:, TABLE] = address
-    userdata[:, GAINS : GAINS + 3 * j] = gains.reshape(n, 3 * j)
+    userdata[:, GAINS : GAINS + 3 * j] = gains[..., :3].reshape(n, 3 * j)
+    if gains.shape[-1] == 4:
+        alpha = control_dt / (gains[..., 3] + control_dt)
+    userdata[:, ALPHA : ALPHA + j] = alpha

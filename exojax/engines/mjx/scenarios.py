@@ -349,8 +349,9 @@ def make_evaluator(
         """(jitted program, device arrays, gains placed on the devices) for one call; the
         gains in the program's layout (scenario innermost for warp), padded where split."""
         gains = np.asarray(gains, dtype=np.float32)
-        if gains.ndim != 4 or gains.shape[0] != n or gains.shape[-1] != 3:
-            raise ValueError(f"gains must be ({n}, P, K, 3), got {gains.shape}")
+        # The fourth column, where present, is each group's filter Tf (`pid.filter_tau`).
+        if gains.ndim != 4 or gains.shape[0] != n or gains.shape[-1] not in (3, 4):
+            raise ValueError(f"gains must be ({n}, P, K, 3) or ({n}, P, K, 4), got {gains.shape}")
         if inner:
             gains = gains.swapaxes(0, 1)  # (P, S, K, 3)
         if mesh is None:

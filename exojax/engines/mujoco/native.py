@@ -173,8 +173,11 @@ def _reference_step(loop: Loop, k: int, q, qvel, gains, memory: dict):
 def _probe(callback) -> None:
     """Run the callback on the probe model against the NumPy law; raise if they differ."""
     m = mujoco.MjModel.from_xml_string(kernel.PROBE_XML.format(size=USERDATA_SIZE))
-    gains = np.array([[40.0, 5.0, 2.0], [3.0, 1.0, 0.5]])
-    for loop in _probe_loops(m.opt.timestep):
+    three = np.array([[40.0, 5.0, 2.0], [3.0, 1.0, 0.5]])
+    # Each joint's own filter Tf (the fourth column), on the ideal loop and the robot's.
+    four = np.concatenate([three, [[0.004], [0.03]]], axis=1)
+    loops = _probe_loops(m.opt.timestep)
+    for loop, gains in [*((lp, three) for lp in loops), (loops[0], four), (loops[1], four)]:
         table = kernel.table(loop)
         d = mujoco.MjData(m)
         kernel.init_userdata(d.userdata[None], table, gains[None])
@@ -326,7 +329,8 @@ def run(
             `scenario`, a sequence of S such models of one layout (the same sizes).
         loop: the joints, limits, reference and filter of the law; with `scenario`, S of them,
             of the same joint count.
-        gains: (n, j, 3) Kp, Ki, Kd per simulation and joint.
+        gains: (n, j, 3) Kp, Ki, Kd per simulation and joint; (n, j, 4) with each joint's
+            filter Tf, s (`exojax.core.pid.filter_tau`).
         qpos0: (nq,) initial positions; velocities qvel0 (nv,); activations and controls 0.
             With `scenario`, (S, nq) and (S, nv).
         steps: physics steps, each with one control step before it; or (n,) ints, each
@@ -341,15 +345,16 @@ def run(
         at the torque limit (n, j); which diverged; the records, (n, max(steps), ...).
 
     Raises:
-        ValueError: gains are not (n, j, 3), the per-scenario arguments disagree in number, or
-            steps are neither one count nor one a simulation.
+        ValueError: gains are not (n, j, 3) or (n, j, 4), the per-scenario arguments disagree
+            in number, or steps are neither one count nor one a simulation.
         RuntimeError: the native loop is unavailable (check `available()` first).
     """
     gains = np.asarray(gains, dtype=float)
     n = len(gains)
     models, loops, qpos0, qvel0, scenario = _per_scenario(mj_model, loop, qpos0, qvel0, scenario, n)
-    if gains.ndim != 3 or gains.shape[1:] != (len(loops[0].qpos), 3):
-        raise ValueError(f"gains must be (n, {len(loops[0].qpos)}, 3), got {gains.shape}")
+    j = len(loops[0].qpos)
+    if gains.ndim != 3 or gains.shape[1:] not in ((j, 3), (j, 4)):
+        raise ValueError(f"gains must be (n, {j}, 3) or (n, {j}, 4), got {gains.shape}")
     steps = np.asarray(steps, dtype=int)
     if steps.shape not in ((), (n,)) or (steps < 0).any():
         raise ValueError(f"steps must be one count or ({n},) counts, none negative")
@@ -392,7 +397,6 @@ def run(
     finally:
         mujoco.set_mjcb_control(previous[0])
         mujoco.set_mju_user_warning(previous[1])
-    j = gains.shape[1]
     diverged = (
         failed
         | (userdata[:, kernel.DIVERGED] != 0)
