@@ -289,6 +289,7 @@ def _prepare(config: cfg.Config, run_directory: lifecycle.RunDir, resume: bool, 
     checked against its run's record; a new run's record is written by `run`) and every
     scenario's task."""
     out = run_directory.path
+    cfg.require_gains_alone(config, "the cohort")
     run_directory.check(resume, force)
     plan_ = plan(config)
     # Z-N's settings and each task (a gait file within the model's joint ranges, a foot clear

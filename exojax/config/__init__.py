@@ -23,6 +23,7 @@ from exojax.config.build import build_model, build_task
 from exojax.config.checks import (
     cohort_checks,
     horizon_message,
+    require_gains_alone,
     require_method,
     require_mjx_impl,
     validate,
@@ -70,6 +71,7 @@ __all__ = [
     "horizon_message",
     "load",
     "override",
+    "require_gains_alone",
     "require_method",
     "require_mjx_impl",
     "resolve_cohort_files",

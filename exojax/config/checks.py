@@ -40,6 +40,16 @@ def require_method(method: str) -> None:
         raise ConfigError("swarm.method 'cmaes' needs evosax: pip install evosax==0.3.2")
 
 
+def require_gains_alone(config: Config, what: str) -> None:
+    """Refuse, in one line, a configuration that tunes the filter's Tf (`[control]
+    tune_derivative_tau`) where `what` (the cohort, the methods study) tunes the gains alone."""
+    if config.control.tune_derivative_tau:
+        raise ConfigError(
+            f"{what} tunes the gains alone: set control.tune_derivative_tau = false (it is "
+            "tuned by exojax tune and exojax compare)"
+        )
+
+
 def require_mjx_impl(impl: str) -> None:
     """A missing optional package as one line, before anything runs."""
     if impl == "warp" and importlib.util.find_spec("warp") is None:
@@ -335,6 +345,12 @@ def _tau_checks(config: Config) -> list[tuple[bool, str]]:
             config.swarm.space == "log",
             'control.tune_derivative_tau needs swarm.space = "log" (the filter\'s box is '
             "searched in log space)",
+        ),
+        (
+            control.min_gain_margin_db == 0 and control.min_phase_margin_deg == 0,
+            "control.tune_derivative_tau cannot be held to a margin floor (its loops are "
+            "linearised at one derivative_tau): set control.min_gain_margin_db and "
+            "min_phase_margin_deg to 0",
         ),
     ]
 

@@ -241,6 +241,7 @@ def controller_realisation(
     (Kd / T) (1 - 1 / z) (`margins.pid_response`); `margins.VELOCITY_LAW`: Ki T / (z - 1), its
     Kd acting on the velocity (`closed_loop`'s), not here.
     """
+    gains, derivative_tau = margins.filter_of(gains, derivative_tau)  # the channel's own Tf
     kp, ki, kd = (float(g) for g in gains)
     if law == margins.VELOCITY_LAW:
         kd, law = 0.0, "ros2"
@@ -450,7 +451,8 @@ def disk_margins(
 
     Args:
         task: the tracking task (its model, reference, law and derivative filter).
-        gains: a `GainSet` or (K, 3) array (K = 3 joint kinds or 6 joints).
+        gains: a `GainSet` or (K, 3) array (K = 3 joint kinds or 6 joints); (K, 4) with each
+            group's filter Tf, each channel linearised with its own (`margins.filter_of`).
         period: the gait cycle's period, s.
         phases: fractions of the cycle at which the six-joint loop is linearised.
         control_every: physics steps per control update, the command held between.

@@ -106,8 +106,18 @@ def law_of(task: Task) -> str:
     return VELOCITY_LAW if task.control.pid_law.velocity else task.control.law
 
 
+def filter_of(gains, derivative_tau: float) -> tuple[tuple, float]:
+    """(Kp, Ki, Kd) of one joint's gains (3,) or (4,), and its filter Tf: the fourth entry's
+    (its group's tuned Tf, `[control] tune_derivative_tau`), else `derivative_tau`: each loop
+    linearised with the filter it runs (`exojax.core.pid.filter_tau`)."""
+    if len(gains) == 4:
+        return tuple(gains[:3]), float(gains[3])
+    return tuple(gains), derivative_tau
+
+
 def pid_response(gains, z, period: float, derivative_tau: float, law: str = "exojax"):
-    """C(z) of the law at the complex points `z` (...,), for gains (3,) Kp, Ki, Kd, unsaturated.
+    """C(z) of the law at the complex points `z` (...,), for gains (3,) Kp, Ki, Kd, unsaturated
+    (or (4,) with the joint's own filter Tf, `filter_of`).
 
     "exojax" (`exojax.core.pid.step`): the integral includes this period's error and the
     derivative passes a first-order filter, Kp + Ki T z / (z - 1) + Kd (a / T) (z - 1) /
@@ -118,7 +128,7 @@ def pid_response(gains, z, period: float, derivative_tau: float, law: str = "exo
     `VELOCITY_LAW`: the part that acts on the angle's error, Kp + Ki T / (z - 1); Kd acts on
     the velocity (`loop_response`), not through C(z).
     """
-    kp, ki, kd = gains
+    (kp, ki, kd), derivative_tau = filter_of(gains, derivative_tau)
     if law == VELOCITY_LAW:
         return kp + ki * period / (z - 1)
     if law == "ros2":
@@ -227,6 +237,7 @@ def closed_loop(
     """
     if law in ("ros2", VELOCITY_LAW):
         return _ros2_closed_loop(loop, gains, delay, law == VELOCITY_LAW)
+    gains, derivative_tau = filter_of(gains, derivative_tau)
     kp, ki, kd = (float(g) for g in gains)
     a, b, c, period = loop.a, loop.b[:, :1], loop.c[:1], loop.dt
     n = len(a)
@@ -429,7 +440,8 @@ def margins(
     Args:
         task: the tracking task (its model, reference, derivative filter).
         gains: a `GainSet` or (K, 3) array: K = 3 joint kinds (each kind's two joints, the
-            worse counted) or K = 6 joints.
+            worse counted) or K = 6 joints; (K, 4) with each group's filter Tf, each loop
+            linearised with its own.
         period: the gait cycle's period, s (the reference does not say where a cycle ends).
         phases: fractions of the cycle at which the loops are linearised.
         control_every: physics steps per control update, the command held between.

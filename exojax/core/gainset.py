@@ -7,6 +7,11 @@ joint of a kind share gains, sides "shared") or K = 6 joints in `exojax.JOINT_NA
 gains.yaml, the robot's file in ros2_controllers' `pid_controller` names, is
 `exojax.runs.export`'s; reading a gains file from a path is `exojax.runs.gains_files`'.
 
+Where the derivative filter's time constant was tuned with the gains (`[control]
+tune_derivative_tau`) a set carries each group's Tf (s) as a fourth column (K, 4); its table form
+keeps kp, ki, kd per group and result.json holds the Tf beside it, `{"derivative_tau_s": {"hip":
+..., ...}}` (`TAU_KEY`), so that a reader of the gains alone reads them as before.
+
 Parsing checks every value and raises `GainsError` with one line for the user. Nothing here reads
 a file.
 """
@@ -22,6 +27,8 @@ import numpy as np
 from exojax.core.joints import GAIN_NAMES, JOINT_KINDS, JOINT_NAMES
 
 SIDES = ("shared", "separate")
+# result.json's key of each group's tuned filter time constant, beside "gains".
+TAU_KEY = "derivative_tau_s"
 
 
 class GainsError(ValueError):
@@ -61,14 +68,18 @@ def named(values, groups: int | None = None, total: bool = False) -> dict:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class GainSet:
-    """PID gains of the exoskeleton's joints: `values` (K, 3), K = 3 or 6, Kp, Ki, Kd across."""
+    """PID gains of the exoskeleton's joints: `values` (K, 3), K = 3 or 6, Kp, Ki, Kd across;
+    (K, 4) with each group's tuned filter Tf (s) in the fourth column."""
 
     values: np.ndarray
 
     def __post_init__(self):
         values = np.array(self.values, dtype=float)  # a copy: the set never aliases an input
-        if values.ndim != 2 or values.shape[1] != 3 or values.shape[0] not in (3, 6):
-            raise GainsError(f"gains must be (3, 3) or (6, 3), got shape {values.shape}")
+        if values.ndim != 2 or values.shape[1] not in (3, 4) or values.shape[0] not in (3, 6):
+            raise GainsError(
+                f"gains must be (3, 3) or (6, 3) (or (K, 4) with a Tf column), got shape "
+                f"{values.shape}"
+            )
         values.flags.writeable = False
         object.__setattr__(self, "values", values)
 
@@ -87,6 +98,21 @@ class GainSet:
         """The groups' names, row by row (`group_names`)."""
         return group_names(self.groups)
 
+    @property
+    def derivative_tau(self) -> np.ndarray | None:
+        """(K,) each group's tuned filter Tf, s; None where the set has none."""
+        return self.values[:, 3] if self.values.shape[1] == 4 else None
+
+    def with_tau(self, taus) -> GainSet:
+        """This set's gains with each group's Tf (K,) s as the fourth column."""
+        taus = np.asarray(taus, dtype=float).reshape(-1, 1)
+        return GainSet(np.concatenate([self.values[:, :3], taus], axis=1))
+
+    def tau_dict(self) -> dict | None:
+        """{group: Tf s} (result.json's `TAU_KEY`), None where the set has none."""
+        taus = self.derivative_tau
+        return None if taus is None else named(taus)
+
     def per_joint(self) -> np.ndarray:
         """(6, 3) gains per joint (`exojax.JOINT_NAMES` order): a shared set on both sides."""
         return self.values if self.groups == 6 else np.concatenate([self.values, self.values])
@@ -104,9 +130,10 @@ class GainSet:
         return GainSet(left)
 
     def to_dict(self) -> dict:
-        """The table form: {"hip": {"kp", "ki", "kd"}, ...} or {"hip_l": {...}, ...}."""
+        """The table form: {"hip": {"kp", "ki", "kd"}, ...} or {"hip_l": {...}, ...} (a Tf is
+        `tau_dict`'s)."""
         return {
-            name: dict(zip(GAIN_NAMES, map(float, row), strict=True))
+            name: dict(zip(GAIN_NAMES, map(float, row[:3]), strict=True))
             for name, row in zip(self.names, self.values, strict=True)
         }
 
@@ -117,7 +144,8 @@ class GainSet:
 
 
 def from_array(values) -> GainSet:
-    """A gain set from an array (3, 3) or (6, 3) (rows by group, Kp, Ki, Kd across), checked."""
+    """A gain set from an array (3, 3) or (6, 3) (rows by group, Kp, Ki, Kd across; a fourth
+    column the groups' filter Tf), checked."""
     values = np.asarray(values, dtype=float)
     gain_set = GainSet(values)
     if not np.all(np.isfinite(values)) or np.any(values < 0):
@@ -173,10 +201,24 @@ def from_table(table, names: tuple[str, ...] = GAIN_NAMES, where: str = "gains")
 
 
 def from_json(raw) -> GainSet:
-    """A gain set from a gains file's content: result.json, or `{"gains": {...}}`."""
+    """A gain set from a gains file's content: result.json, or `{"gains": {...}}`; with each
+    group's tuned Tf where it holds `TAU_KEY` beside the gains."""
     if not isinstance(raw, dict) or not isinstance(raw.get("gains"), dict):
         raise GainsError('gains file must hold {"gains": {"hip": {"kp", "ki", "kd"}, ...}}')
-    return from_table(raw["gains"])
+    gain_set = from_table(raw["gains"])
+    if TAU_KEY not in raw:
+        return gain_set
+    return gain_set.with_tau(tau_values(raw[TAU_KEY], gain_set.names))
+
+
+def tau_values(table, names: tuple[str, ...], where: str = TAU_KEY) -> np.ndarray:
+    """(K,) the filter Tf of each group `names` from {group: Tf s}, checked (finite, >= 0)."""
+    if not isinstance(table, dict):
+        raise GainsError(f"{where} must be a table of the groups' filter time constants")
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise GainsError(f"{where} has no time constant for {', '.join(missing)}")
+    return np.array([_number(f"{where}.{n}", table[n]) for n in names])
 
 
 def coerce(gains) -> GainSet:

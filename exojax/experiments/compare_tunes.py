@@ -132,10 +132,15 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
     choices = prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
     first = next(iter(configs.values()))
-    centre = zn_stage.zn_centre(zn_result, gainset.groups_of(first.run.sides))
+    centre = zn_stage.with_tau(
+        zn_stage.zn_centre(zn_result, gainset.groups_of(first.run.sides)), first.control
+    )
     # Every run is scored on the one task (scenario 0): runs as scenarios of one model.
     runs = [
-        tuning_loop.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()
+        tuning_loop.Run(
+            (0,), c.swarm, c.run.seed, centre, c.run.mode, tau_bounds=c.control.tau_bounds
+        )
+        for c in configs.values()
     ]
     batch = batch_directory(out, list(configs))
     say(f"{len(runs)} tunes ({', '.join(configs)}) in one engine call per iteration")

@@ -70,6 +70,7 @@ def problem_config(name: str, particles=None, iterations=None, steps=None, backe
     if not path.exists():
         raise MethodsError(f"the {name} problem's file {path} is missing")
     config = cfg.load(path)
+    cfg.require_gains_alone(config, f"the methods study ({name})")
     return cfg.override(
         config, particles=particles, iterations=iterations, steps=steps, backend=backend
     )

@@ -65,10 +65,15 @@ def _gains(u, center, unit_lower, unit_upper, space, lower, upper):
     return jnp.clip(center * search_space.decode(u, unit_lower, unit_upper, space), lower, upper)
 
 
-def _unit_box(center, config):
-    # The box of the ratios x / c, the same for every gain: [low, high] or [0, bound_scale].
+def _unit_box(center, config, tau_bounds=None):
+    # The box of the ratios x / c, the same for every gain: [low, high] or [0, bound_scale]; a
+    # filter Tf's is its own box over its centre.
     lower, upper = search_space.bounds(jnp.where(center != 0, 1.0, 0.0), config)
-    return lower, upper
+    if tau_bounds is None:
+        return lower, upper
+    tau = search_space.tau_columns(center.shape[-1])
+    safe = jnp.where(tau, center, 1.0)
+    return jnp.where(tau, tau_bounds[0] / safe, lower), jnp.where(tau, tau_bounds[1] / safe, upper)
 
 
 def _keys(key, restarts: int, swarms: int):
@@ -90,7 +95,7 @@ def _ask(keys, strategy, es, params, box):
     return search_space.reflect(population, *box)[0], strategy
 
 
-def init(key: jax.Array, center: jax.Array, config) -> CMAState:
+def init(key: jax.Array, center: jax.Array, config, tau_bounds=None) -> CMAState:
     """G strategies with their mean at the centres, ``config.restarts`` times.
 
     Args:
@@ -98,6 +103,7 @@ def init(key: jax.Array, center: jax.Array, config) -> CMAState:
         center: (G, D) centres (the Z-N gains).
         config: the swarm settings (``particles`` is the population, ``cmaes_sigma`` the initial
             step size in search coordinates).
+        tau_bounds: the filter Tf's box where the centres carry Tf (`search_space.bounds`).
 
     Returns:
         A state at iteration 0 whose first population has particle 0 of every swarm at its
@@ -109,8 +115,8 @@ def init(key: jax.Array, center: jax.Array, config) -> CMAState:
     require_evosax()
     center = jnp.tile(jnp.asarray(center, jnp.result_type(float)), (config.restarts, 1))
     swarms, dims = center.shape
-    lower, upper = search_space.bounds(center, config)
-    unit_lower, unit_upper = _unit_box(center, config)
+    lower, upper = search_space.bounds(center, config, tau_bounds)
+    unit_lower, unit_upper = _unit_box(center, config, tau_bounds)
     box = search_space.search_bounds(unit_lower[:, None], unit_upper[:, None], config.space)
     es = _strategy(config.particles, dims)
     params = _params(es, config)
@@ -141,7 +147,9 @@ def init(key: jax.Array, center: jax.Array, config) -> CMAState:
     )
 
 
-def update(key: jax.Array, state: CMAState, fitness: jax.Array, config) -> CMAState:
+def update(
+    key: jax.Array, state: CMAState, fitness: jax.Array, config, tau_bounds=None
+) -> CMAState:
     """Tells every strategy the fitness of its population and asks the next one.
 
     Args:
@@ -149,6 +157,7 @@ def update(key: jax.Array, state: CMAState, fitness: jax.Array, config) -> CMASt
         state: the current state.
         fitness: (G, P) fitness (lower is better) of ``state.position``; NaN and +-inf are +inf.
         config: the swarm settings (static under jit).
+        tau_bounds: as `init`'s.
 
     Returns:
         The state at iteration ``state.iteration + 1``; start r's draws come from
@@ -168,7 +177,7 @@ def update(key: jax.Array, state: CMAState, fitness: jax.Array, config) -> CMASt
     es = _strategy(*state.position.shape[1:])
     params = _params(es, config)
     center = state.center[:, None]
-    unit_lower, unit_upper = _unit_box(state.center, config)
+    unit_lower, unit_upper = _unit_box(state.center, config, tau_bounds)
     unit_lower, unit_upper = unit_lower[:, None], unit_upper[:, None]
     box = search_space.search_bounds(unit_lower, unit_upper, config.space)
     told = _unit(state.position, center, unit_lower, unit_upper, config.space)

@@ -9,6 +9,11 @@ Two boxes, both per gain and centred on the Z-N value c:
 
 The search coordinate u of a gain x is x itself (linear) or log |x| (log); a frozen gain
 (lower == upper) has u = 0. Velocities, their clamp and the reflection off the box all act on u.
+
+Where the derivative filter's time constant is tuned with the gains (`[control]
+tune_derivative_tau`), a gain set is (K, 4), Tf in the fourth column, and its Tf coordinates (every
+fourth, however the set is flattened) have the box `tau_bounds` itself, not a factor of the
+centre's: a time constant's range is the loop's, not Z-N's (log box only).
 """
 
 import jax
@@ -20,12 +25,21 @@ SPACES = ("log", "linear")
 AT_BOUND_TOLERANCE = 0.02
 
 
-def bounds(center: jax.Array, config) -> tuple[jax.Array, jax.Array]:
+def tau_columns(dims: int) -> jax.Array:
+    """(D,) which coordinates of gain sets (K, 4) laid out row by row are the filter's Tf."""
+    return jnp.arange(dims) % 4 == 3
+
+
+def bounds(
+    center: jax.Array, config, tau_bounds: tuple[float, float] | None = None
+) -> tuple[jax.Array, jax.Array]:
     """The box of every gain in gain units.
 
     Args:
         center: (..., D) centres (the Z-N gains).
         config: the swarm settings (``space``, ``bound_low``, ``bound_high``, ``bound_scale``).
+        tau_bounds: (lo, hi) s, the box of the Tf coordinates (`tau_columns`), where the
+            centres are gain sets (K, 4); None: no Tf coordinate.
 
     Returns:
         ``(lower, upper)``, each shaped as ``center``; lower == upper == 0 for a zero centre.
@@ -41,7 +55,12 @@ def bounds(center: jax.Array, config) -> tuple[jax.Array, jax.Array]:
         a, b = config.bound_low * center, config.bound_high * center
     else:
         raise ValueError(f"unknown search space {config.space!r}; expected one of {SPACES}")
-    return jnp.minimum(a, b), jnp.maximum(a, b)
+    lower, upper = jnp.minimum(a, b), jnp.maximum(a, b)
+    if tau_bounds is None:
+        return lower, upper
+    tau = tau_columns(center.shape[-1])
+    low, high = (jnp.asarray(x, center.dtype) for x in tau_bounds)
+    return jnp.where(tau, low, lower), jnp.where(tau, high, upper)
 
 
 def _live(lower, upper):

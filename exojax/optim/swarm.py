@@ -132,13 +132,15 @@ def schedules(config: SwarmConfig) -> tuple[Schedule, Schedule, Schedule]:
     return w, lambda k: config.c_sum - c2(k), c2
 
 
-def init(key: jax.Array, center: jax.Array, config: SwarmConfig):
+def init(key: jax.Array, center: jax.Array, config: SwarmConfig, tau_bounds: tuple | None = None):
     """Seeds G swarms around their centres (the Z-N gains), ``config.restarts`` times.
 
     Args:
         key: PRNG key.
         center: (G, D) centres; the box is `exojax.optim.search_space.bounds`'s.
         config: the swarm settings.
+        tau_bounds: (lo, hi) s, the box of the filter's Tf where the centres are gain sets
+            (K, 4) (`[control] tune_derivative_tau`); None: gains alone.
 
     Returns:
         A state at iteration 0 over R G swarms (start r's are rows r G .. r G + G - 1, drawn
@@ -155,11 +157,11 @@ def init(key: jax.Array, center: jax.Array, config: SwarmConfig):
     if config.method == "cmaes":
         from exojax.optim import cmaes  # noqa: PLC0415  (evosax loads only where CMA-ES runs)
 
-        return cmaes.init(key, center, config)
+        return cmaes.init(key, center, config, tau_bounds)
     center = jnp.asarray(center, dtype=jnp.result_type(float))
     g, d = center.shape
     # A zero centre freezes its dim (lower == upper == 0).
-    lower, upper = search_space.bounds(center, config)
+    lower, upper = search_space.bounds(center, config, tau_bounds)
     r = search_space.by_restart(
         key,
         config.restarts,
@@ -182,7 +184,9 @@ def init(key: jax.Array, center: jax.Array, config: SwarmConfig):
     )
 
 
-def update(key: jax.Array, state, fitness: jax.Array, config: SwarmConfig):
+def update(
+    key: jax.Array, state, fitness: jax.Array, config: SwarmConfig, tau_bounds: tuple | None = None
+):
     """Records the fitness of ``state.position`` and moves every particle once.
 
     Args:
@@ -191,6 +195,8 @@ def update(key: jax.Array, state, fitness: jax.Array, config: SwarmConfig):
         fitness: (G, P) fitness (lower is better) of ``state.position``; NaN and +-inf mean a
             failed rollout and are treated as +inf.
         config: the swarm settings (static under jit).
+        tau_bounds: as `init`'s (CMA-ES's search coordinates read it; the swarms' box is in
+            the state).
 
     Returns:
         The state at iteration ``state.iteration + 1``. A run of K iterations scores K sets of
@@ -200,7 +206,7 @@ def update(key: jax.Array, state, fitness: jax.Array, config: SwarmConfig):
     if config.method == "cmaes":
         from exojax.optim import cmaes  # noqa: PLC0415
 
-        return cmaes.update(key, state, fitness, config)
+        return cmaes.update(key, state, fitness, config, tau_bounds)
     fitness = jnp.asarray(fitness, state.best_fitness.dtype)
     # -inf too: a blown-up rollout must not pose as a perfect one.
     fitness = jnp.where(jnp.isfinite(fitness), fitness, jnp.inf)
@@ -265,7 +271,11 @@ def _check_mode(mode: str) -> None:
 
 
 def to_gains(
-    position: jax.Array, mode: str, context: jax.Array | None = None, restarts: int = 1
+    position: jax.Array,
+    mode: str,
+    context: jax.Array | None = None,
+    restarts: int = 1,
+    columns: int = 3,
 ) -> jax.Array:
     """Maps swarm positions to one gain set per rollout.
 
@@ -278,6 +288,7 @@ def to_gains(
         mode: ``"per_joint"``, ``"joint"`` or ``"cooperative"``.
         context: (K, 3), the swarms' global bests; used by ``"cooperative"`` only.
         restarts: R, the independent starts laid out start-major along the swarm axis.
+        columns: C, 3 (Kp, Ki, Kd) or 4 (with the filter's Tf): the joint mode's 3 K is C K.
 
     Returns:
         (P, K, 3) gains, group x (Kp, Ki, Kd). In per-joint mode particle p of every swarm
@@ -291,12 +302,12 @@ def to_gains(
     if restarts > 1:
         starts = _by_start(position, restarts)
         context = None if context is None else _by_start(context, restarts)
-        gains = jax.vmap(lambda p, c: to_gains(p, mode, c))(starts, context)
+        gains = jax.vmap(lambda p, c: to_gains(p, mode, c, columns=columns))(starts, context)
         return gains.reshape(-1, *gains.shape[2:])
     if mode == "per_joint":
         return jnp.swapaxes(position, 0, 1)
     if mode == "joint":
-        return position[0].reshape(position.shape[1], -1, 3)
+        return position[0].reshape(position.shape[1], -1, columns)
     swarms, particles = position.shape[:2]
     own = jnp.eye(swarms, dtype=bool)[:, None, :, None]  # (G, 1, group, 1): group j is swarm j's
     gains = jnp.where(own, position[:, :, None, :], context[None, None])
@@ -339,8 +350,9 @@ def best_set(
     mode: str,
     global_fitness: jax.Array | None = None,
     restarts: int = 1,
+    columns: int = 3,
 ) -> jax.Array:
-    """The swarms' global bests, (K, 3) or (1, 3 K), as one gain set (K, 3).
+    """The swarms' global bests, (K, C) or (1, C K), as one gain set (K, C), C = 3 or 4.
 
     With R starts (R K or R swarms), each swarm's best is taken from the start whose global
     fitness for it is lowest (the first on a tie), so ``global_fitness`` (R G,) is needed.
@@ -350,7 +362,7 @@ def best_set(
         positions = _by_start(global_position, restarts)  # (R, G, D)
         winner = jnp.argmin(_by_start(global_fitness, restarts), axis=0)  # (G,)
         global_position = positions[winner, jnp.arange(positions.shape[1])]
-    return global_position.reshape(-1, 3)
+    return global_position.reshape(-1, columns)
 
 
 def best_fitness_per_group(global_fitness: jax.Array, restarts: int = 1) -> jax.Array:

@@ -115,12 +115,13 @@ def _rows_of(batch: Batch, runs: Sequence[Run]) -> tuple[list[np.ndarray], list]
     together: list = [None] * len(runs)
     for g, (config, mode, members) in enumerate(batch.groups):
         state, restarts = batch.states[g], config.restarts
-        particles = jax.vmap(lambda p, c, m=mode, n=restarts: swarm.to_gains(p, m, c, n))(
-            state.position, state.global_position
-        )
-        combined = jax.vmap(lambda c, f, m=mode, n=restarts: swarm.best_set(c, m, f, n))(
-            state.global_position, state.global_fitness
-        )
+        columns = runs[members[0]].columns  # 4 where the filter's Tf is tuned
+        particles = jax.vmap(
+            lambda p, c, m=mode, n=restarts, w=columns: swarm.to_gains(p, m, c, n, w)
+        )(state.position, state.global_position)
+        combined = jax.vmap(
+            lambda c, f, m=mode, n=restarts, w=columns: swarm.best_set(c, m, f, n, w)
+        )(state.global_position, state.global_fitness)
         for j, i in enumerate(members):
             rows = jnp.concatenate([particles[j], combined[j][None]])
             gains[i] = np.asarray(rows, float)
@@ -128,12 +129,12 @@ def _rows_of(batch: Batch, runs: Sequence[Run]) -> tuple[list[np.ndarray], list]
     return gains, together
 
 
-def _update_programs(groups) -> list[Callable]:
+def _update_programs(groups, runs) -> list[Callable]:
     """One jitted update per group, vmapped over its runs: (keys, states, fitness) -> (states,
     keys), each run's key split before its update."""
 
-    def make(config):
-        update = functools.partial(swarm.update, config=config)
+    def make(config, tau_bounds):
+        update = functools.partial(swarm.update, config=config, tau_bounds=tau_bounds)
 
         def one(key, state, fitness):
             key, key_update = jax.random.split(key)
@@ -141,7 +142,7 @@ def _update_programs(groups) -> list[Callable]:
 
         return jax.jit(jax.vmap(one))
 
-    return [make(config) for config, _, _ in groups]
+    return [make(config, runs[members[0]].tau_bounds) for config, _, members in groups]
 
 
 def run(
@@ -300,7 +301,7 @@ class _Iterations:
         batch, runs, floors = self.batch, self.runs, self.floors
         total = runs[0].swarm.iterations
         last = total if stop_after is None else min(total, start + stop_after)
-        updates = _update_programs(batch.groups)
+        updates = _update_programs(batch.groups, runs)
         tick = time.perf_counter()
         for k in range(start, last):
             gains, together = _rows_of(batch, runs)

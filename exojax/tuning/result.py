@@ -29,7 +29,10 @@ def controller(task: Task) -> dict:
     out = {
         "control_period_s": task.control_dt,
         "physics_step_s": task.dt,
+        # The filter's Tf where it is not tuned; where it is, the centre of its search, each
+        # group's tuned Tf under result.json's own `derivative_tau_s`.
         "derivative_tau_s": task.control.derivative_tau,
+        "derivative_tau_tuned": task.control.tune_derivative_tau,
         "objective": task.control.objective,
         "effort_weight": task.control.weight_of_effort,
         # The loop the gains were tuned in (exojax.core.loop): rate, delay, encoder, noise.
@@ -168,12 +171,13 @@ def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dic
     (`gains_files.subject_block`)."""
     zn_itae = np.asarray(zn_itae, float)
     zn_by_kind = metrics.per_kind(zn_itae) if len(zn_itae) == 6 else zn_itae
+    tuned_set = gainset.from_array(tuned)
     result = {
         "method": config.swarm.method,
         "mode": config.run.mode,
         "backend": backend,
         "device": device_name(backend),
-        "gains": gainset.from_array(tuned).to_dict(),
+        "gains": tuned_set.to_dict(),
         "itae": gainset.named(itae, total=True),
         "zn": {
             kind: dict(zn_result[kind], itae=float(zn_by_kind[i]))
@@ -185,10 +189,13 @@ def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dic
         "restarts": config.swarm.restarts,
         "seed": config.run.seed,
         "wall_s": wall_s,
-        "search_box": search_box(config.swarm),
+        "search_box": search_box(config.swarm, config.control.tau_bounds),
         "at_bound": at_bound(config, tuned, zn_result),
         "above_zn": above_zn(itae, zn_itae),
     }
+    if tuned_set.derivative_tau is not None:
+        # Beside the gains, whose entries keep their kp, ki, kd: each group's tuned filter Tf.
+        result[gainset.TAU_KEY] = tuned_set.tau_dict()
     if config.run.sides == "separate":
         result["sides"] = "separate"
     # Whom the gains were tuned for: `exojax evaluate` simulates them for this subject.
@@ -196,24 +203,33 @@ def make_result(config, backend, tuned, itae, zn_itae, zn_result, wall_s) -> dic
     return result
 
 
-def search_box(swarm_config) -> dict:
-    """The box the gains were searched in, as factors of the Z-N gains."""
+def search_box(swarm_config, tau_bounds=None) -> dict:
+    """The box the gains were searched in, as factors of the Z-N gains; with the filter's Tf
+    tuned, its box in s (`derivative_tau_s`)."""
     if swarm_config.space == "linear":
         return {"space": "linear", "low": 0.0, "high": swarm_config.bound_scale}
-    return {"space": "log", "low": swarm_config.bound_low, "high": swarm_config.bound_high}
+    box = {"space": "log", "low": swarm_config.bound_low, "high": swarm_config.bound_high}
+    if tau_bounds is not None:
+        box["derivative_tau_s"] = [float(tau_bounds[0]), float(tau_bounds[1])]
+    return box
 
 
 def at_bound(config: cfg.Config, tuned, zn_result: dict) -> list[list[str]]:
     """`[group, gain]` for every tuned gain within 2 % of its box's bound (see
-    `search_space.at_bound`): the optimum may lie outside the box."""
+    `search_space.at_bound`): the optimum may lie outside the box. A tuned filter Tf at its
+    bound is `[group, "derivative_tau"]`."""
     groups = len(tuned)
+    tau_bounds = config.control.tau_bounds if np.shape(tuned)[-1] == 4 else None
     center = zn_stage.zn_centre(zn_result, groups)
-    lower, upper = search_space.bounds(np.asarray(center, float), config.swarm)
+    if tau_bounds is not None:
+        center = zn_stage.with_tau(center, config.control)
+    lower, upper = search_space.bounds(np.asarray(center, float), config.swarm, tau_bounds)
     near = np.logical_or(*search_space.at_bound(np.asarray(tuned, float), lower, upper))
+    names = (*GAIN_NAMES, "derivative_tau")
     return [
         [group, gain]
         for group, row in zip(gainset.group_names(groups), near, strict=True)
-        for gain, flag in zip(GAIN_NAMES, row, strict=True)
+        for gain, flag in zip(names, row, strict=False)
         if flag
     ]
 

@@ -31,10 +31,13 @@ class Run:
         scenarios: indices into the batch's tasks it is scored on (one for a patient's own tune).
         swarm: its swarm settings (method, particles, iterations, restarts, ...).
         seed: its PRNG seed, as `[run] seed`.
-        zn_gains: (K, 3) the Z-N gains its swarms are centred on.
+        zn_gains: (K, 3) the Z-N gains its swarms are centred on; (K, 4) with each group's
+            filter Tf (s) where `tau_bounds` is set.
         mode: "per_joint", "joint" or "cooperative".
         aggregate: over several scenarios, "mean", "max" or "cvar" (see `exojax.core.risk`).
         alpha: CVaR's tail fraction.
+        tau_bounds: (lo, hi) s, the box of each group's filter Tf, tuned with the gains
+            (`[control] tune_derivative_tau`); None: the gains alone.
     """
 
     scenarios: tuple[int, ...]
@@ -44,6 +47,12 @@ class Run:
     mode: str = "per_joint"
     aggregate: str = "mean"
     alpha: float = 0.1
+    tau_bounds: tuple[float, float] | None = None
+
+    @property
+    def columns(self) -> int:
+        """C of the gain sets (K, C): 3 (Kp, Ki, Kd), or 4 with the filter's Tf."""
+        return 3 if self.tau_bounds is None else 4
 
     @property
     def rollouts(self) -> int:
@@ -60,7 +69,11 @@ class Run:
         """The global best of every swarm of `state` as one gain set (K, 3); with restarts, every
         group's from the start that scored it lowest."""
         return swarm.best_set(
-            state.global_position, self.mode, state.global_fitness, self.swarm.restarts
+            state.global_position,
+            self.mode,
+            state.global_fitness,
+            self.swarm.restarts,
+            self.columns,
         )
 
 
@@ -76,11 +89,12 @@ def empty_history(names) -> dict:
 
 
 def groups_of(runs: Sequence[Run]) -> list[tuple[swarm.SwarmConfig, str, list[int]]]:
-    """Runs sharing one jitted update: (swarm settings, mode, run indices), in first-seen order."""
+    """Runs sharing one jitted update: (swarm settings, mode, run indices), in first-seen order;
+    the runs of a group share their Tf box too (`Run.tau_bounds`)."""
     groups: dict = {}
     for i, r in enumerate(runs):
-        groups.setdefault((r.swarm, r.mode), []).append(i)
-    return [(config, mode, members) for (config, mode), members in groups.items()]
+        groups.setdefault((r.swarm, r.mode, r.tau_bounds), []).append(i)
+    return [(config, mode, members) for (config, mode, _), members in groups.items()]
 
 
 class Batch:
@@ -95,7 +109,8 @@ class Batch:
             for i in members:  # each run's key split alone, so who else runs never matters
                 key, key_init = jax.random.split(jax.random.key(runs[i].seed))
                 center = swarm.swarm_center(jnp.asarray(runs[i].zn_gains, jnp.float32), mode)
-                states.append(swarm.init(key_init, jnp.asarray(center), config))
+                tau_bounds = runs[i].tau_bounds
+                states.append(swarm.init(key_init, jnp.asarray(center), config, tau_bounds))
                 keys.append(key)
             self.states.append(jax.tree.map(lambda *x: jnp.stack(x), *states))
             self.keys.append(jnp.stack(keys))

@@ -74,8 +74,11 @@ def run(
 def _run(config, out, task, choice, zn_result, started, stop_after, progress) -> dict:
     """`run` past its first stage: the one run of `exojax.tuning.loop` seeded from Z-N, then
     its outputs."""
-    # Z-N is per joint kind: with the sides apart, its gains seed both sides.
-    zn_gains = zn_stage.zn_centre(zn_result, gainset.groups_of(config.run.sides))
+    # Z-N is per joint kind: with the sides apart, its gains seed both sides; a tuned filter's
+    # Tf is centred on derivative_tau.
+    zn_gains = zn_stage.with_tau(
+        zn_stage.zn_centre(zn_result, gainset.groups_of(config.run.sides)), config.control
+    )
     tasks, one, floors = _scenarios(config, task, zn_gains)
     names = swarm_names(config.run.mode, len(zn_gains))
 
@@ -114,7 +117,15 @@ def _scenarios(config: cfg.Config, task: Task, zn_gains):
     u = config.uncertainty
     if not u.on:
         floor = margin_floor.MarginFloor.of_task(task, config.gait.period, config.zn)
-        return [task], Run((0,), config.swarm, config.run.seed, zn_gains, config.run.mode), [floor]
+        one = Run(
+            (0,),
+            config.swarm,
+            config.run.seed,
+            zn_gains,
+            config.run.mode,
+            tau_bounds=config.control.tau_bounds,
+        )
+        return [task], one, [floor]
     seed = uncertainty.world_seed(u, config.run.seed)
     _, tasks = uncertainty.worlds_of(task, u, seed, uncertainty.TUNING, u.draws)
     one = Run(
@@ -125,6 +136,7 @@ def _scenarios(config: cfg.Config, task: Task, zn_gains):
         config.run.mode,
         u.aggregate,
         u.alpha,
+        config.control.tau_bounds,
     )
     floors = [
         margin_floor.MarginFloor.of_task(

@@ -88,3 +88,12 @@ def zn_centre(zn_result: dict, groups: int) -> np.ndarray:
     """(K, 3) the Z-N gains a run's swarms are centred on: per joint kind (K = 3), or with the
     sides tuned apart each kind's gains on both sides (K = 6)."""
     return gainset.GainSet(zn.zn_array(zn_result)).as_groups(groups).values
+
+
+def with_tau(centre: np.ndarray, control) -> np.ndarray:
+    """The search's centre (K, 3), with each group's filter Tf, `derivative_tau`, as a fourth
+    column where `[control] tune_derivative_tau` is on (K, 4); else unchanged."""
+    if not control.tune_derivative_tau:
+        return centre
+    column = np.full((len(centre), 1), float(control.derivative_tau))
+    return np.concatenate([np.asarray(centre, float), column], axis=1)
