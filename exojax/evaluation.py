@@ -50,6 +50,12 @@ def simulate(config: Config, gains, backend: str = "mujoco") -> tuple[dict, dict
         )
     gain_set = gains_files.coerce(gains)
     task = build_task(config)
+    if gain_set.derivative_tau is not None and task.control.law != "exojax":
+        # Each group's tuned Tf is the exojax law's filter: no other law would read it.
+        raise GainsError(
+            f"these gains carry each group's tuned derivative filter Tf, which only "
+            f'control.law = "exojax" runs; the config\'s law is "{task.control.law}"'
+        )
     robot = getattr(gain_set, "robot", None)
     lowered = None
     if robot is not None:  # a gains.yaml: its controller as the file says it, or refused

@@ -75,3 +75,132 @@ def test_mjx_equals_the_c_engine_with_distinct_per_joint_tau(cycle_task):
     mjx_itae = rollout_mjx.evaluate(short, four)
     np.testing.assert_allclose(mjx_itae, c_itae, rtol=1e-3)
     assert not np.allclose(c_itae[0], rollout_mujoco.evaluate(short, BASE[None])[0], rtol=1e-4)
+
+
+def _tau_config(mode="per_joint", method="apso", restarts=1, steps=100, **control):
+    """A tiny tune with the filter's Tf tuned: the C engine, 4 particles, 3 iterations."""
+    from exojax import config  # noqa: PLC0415
+
+    base = config.override(
+        config.default_config(),
+        steps=steps,
+        backend="mujoco",
+        mode=mode,
+        particles=4,
+        iterations=3,
+        method=method,
+        restarts=restarts,
+    )
+    return dataclasses.replace(
+        base, control=dataclasses.replace(base.control, tune_derivative_tau=True, **control)
+    )
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(law="ros2"), 'needs control.law = "exojax"'),
+        (dict(derivative_tau_bounds=(0.01, 0.001)), "0 < lo < hi"),
+        (dict(derivative_tau_bounds=(0.0, 0.01)), "0 < lo < hi"),
+        (dict(derivative_tau=0.05), "within control.derivative_tau_bounds"),
+        (dict(min_phase_margin_deg=30.0), "cannot be held to a margin floor"),
+    ],
+)
+def test_the_configs_refusals_are_one_line(change, message):
+    """A Tf box that is not 0 < lo < hi about derivative_tau, the ros2 law (no filter) and a
+    margin floor beside a tuned Tf are refused in one line."""
+    from exojax import config  # noqa: PLC0415
+
+    with pytest.raises(config.ConfigError, match=message.replace("(", r"\(")) as err:
+        config.validate(_tau_config(**change))
+    assert "\n" not in str(err.value)
+
+
+def test_the_cohort_and_the_methods_study_refuse_a_tuned_tau():
+    """What tunes the gains alone says so in one line rather than ignore the key."""
+    from exojax import config  # noqa: PLC0415
+
+    with pytest.raises(config.ConfigError, match="the cohort tunes the gains alone"):
+        config.require_gains_alone(_tau_config(), "the cohort")
+    config.require_gains_alone(config.default_config(), "the cohort")  # off: nothing said
+
+
+@pytest.mark.parametrize("mode", ["per_joint", "joint"])
+def test_the_tau_coordinates_box_is_derivative_tau_bounds(mode):
+    """The swarm's box has [lo, hi] s on every Tf coordinate (every fourth, in either layout)
+    and Z-N x [bound_low, bound_high] on the gains; the first particle sits at the centre."""
+    import jax  # noqa: PLC0415
+
+    from exojax.optim import swarm  # noqa: PLC0415
+
+    config = swarm.SwarmConfig(particles=5, iterations=2)
+    centre = swarm.swarm_center(_with_tau(BASE, np.full(3, 0.005)), mode)
+    state = swarm.init(jax.random.key(0), centre, config, (0.0005, 0.02))
+    lower, upper = np.asarray(state.lower), np.asarray(state.upper)
+    tau = np.arange(lower.shape[-1]) % 4 == 3
+    np.testing.assert_allclose(lower[:, tau], 0.0005, rtol=1e-6)
+    np.testing.assert_allclose(upper[:, tau], 0.02, rtol=1e-6)
+    np.testing.assert_allclose(lower[:, ~tau], np.asarray(centre)[:, ~tau] / 30, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(state.position)[:, 0], centre, rtol=1e-6)
+    gains = swarm.to_gains(state.position, mode, state.global_position, columns=4)
+    assert gains.shape == (5, 3, 4)
+
+
+@pytest.mark.parametrize(
+    "mode, method, restarts",
+    [
+        ("per_joint", "apso", 1),
+        ("joint", "pso", 2),
+        ("cooperative", "spso", 1),
+        ("per_joint", "cmaes", 1),
+    ],
+)
+def test_a_tuned_tau_resumes_to_the_uninterrupted_run_and_stays_in_its_box(
+    tmp_path, stop_and_resume, mode, method, restarts
+):
+    """Every mode and method tunes each group's Tf within derivative_tau_bounds; result.json
+    keeps its gains' kp, ki, kd and records the Tf beside them; a run stopped after one iteration
+    resumes to the uninterrupted run's gains and Tf."""
+    if method == "cmaes":
+        pytest.importorskip("evosax")
+    config = _tau_config(mode=mode, method=method, restarts=restarts, steps=60)
+    whole, resumed, *_ = stop_and_resume(config, tmp_path, stop_after=1)
+    assert resumed["gains"] == whole["gains"]
+    assert resumed["derivative_tau_s"] == whole["derivative_tau_s"]
+    taus = list(whole["derivative_tau_s"].values())
+    assert len(taus) == 3 and all(0.0005 * (1 - 1e-6) <= t <= 0.02 * (1 + 1e-6) for t in taus)
+    assert set(whole["gains"]["hip"]) == {"kp", "ki", "kd"}
+    assert whole["search_box"]["derivative_tau_s"] == [0.0005, 0.02]
+
+
+def test_evaluate_simulates_each_joints_recorded_tau_from_result_and_gains_yaml(tmp_path):
+    """`evaluate --gains` of result.json and of gains.yaml simulates the tuned Tf: the tune's
+    ITAE again (and not the one derivative_tau gives); gains.yaml's exojax block holds each
+    joint's Tf and its law warning names them."""
+    import yaml  # noqa: PLC0415
+
+    from exojax import evaluation, tuning  # noqa: PLC0415
+    from exojax.runs import gains_files  # noqa: PLC0415
+
+    config = _tau_config(steps=60)
+    result = tuning.run(config, tmp_path / "run")
+    text = (tmp_path / "run" / "gains.yaml").read_text()
+    block = yaml.safe_load(text)["exojax_tuning"]["ros__parameters"]
+    by_joint = block["derivative_filter_tau_per_joint_s"]
+    assert [by_joint[j] for j in ("hip_l", "hip_r")] == [result["derivative_tau_s"]["hip"]] * 2
+    assert (
+        "tau tuned per group"
+        in text.splitlines()[
+            1
+            + text.splitlines()[1:].index(
+                next(line for line in text.splitlines() if "WARNING: pid_controller" in line)
+            )
+        ]
+    )
+    for name in ("result.json", "gains.yaml"):
+        report, _ = evaluation.simulate(config, tmp_path / "run" / name)
+        for kind in ("hip", "knee", "ankle"):
+            assert report["itae"][kind] == pytest.approx(result["itae"][kind], rel=1e-9)
+    plain = gains_files.load(tmp_path / "run" / "result.json").values[:, :3]
+    untuned, _ = evaluation.simulate(config, plain)
+    assert untuned["itae"]["total"] != pytest.approx(result["itae"]["total"], rel=1e-9)

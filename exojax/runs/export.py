@@ -30,7 +30,7 @@ ROS2_GAIN_NAMES = ("p", "i", "d")
 def to_ros2(gain_set: gainset.GainSet) -> dict:
     """{joint: {"p", "i", "d"}} for the six joints (a shared set on both sides)."""
     return {
-        joint: dict(zip(ROS2_GAIN_NAMES, map(float, row), strict=True))
+        joint: dict(zip(ROS2_GAIN_NAMES, map(float, row[:3]), strict=True))
         for joint, row in zip(JOINT_NAMES, gain_set.per_joint(), strict=True)
     }
 
@@ -45,6 +45,8 @@ PID_CONTROLLER_PLUGIN = "pid_controller/PidController"
 EXOJAX_NODE = "exojax_tuning"
 # The law a result was tuned with where it names none: exojax's own (`exojax.core.pid`).
 EXOJAX_LAW = "exojax"
+# The exojax block's key of each joint's tuned filter Tf, by role.
+TAU_PER_JOINT = "derivative_filter_tau_per_joint_s"
 
 GAINS_YAML_HEADER = """\
 # PID gains {origin} and the controller they were tuned in.
@@ -73,7 +75,10 @@ GAINS_YAML_HEADER = """\
 #     "ros2": control_toolbox's Pid as pid_controller runs it, exojax.core.pid.ros2_step);
 #   control_period_s: the period the loop was tuned at (the controller's: [loop] control_every
 #     physics steps), s;
-#   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s;
+#   derivative_filter_tau_s: first-order low-pass on de/dt, alpha = dt / (tau + dt), s (where
+#     each joint's was tuned, [control] tune_derivative_tau, the search's centre);
+#   derivative_filter_tau_per_joint_s: each joint's tuned tau (by role), s, the one simulated
+#     (present only where tuned);
 #   antiwindup: conditional_integration = the integral holds while the output is saturated and
 #     the error drives it further into saturation;
 #   torque_limit_nm: the model's actuator limits (by role), N m;
@@ -93,7 +98,16 @@ def law_warning(result: dict) -> str | None:
     """
     control = result["controller"]
     tau = float(control.get("derivative_tau_s", 0.0))
-    if control.get("law", EXOJAX_LAW) == EXOJAX_LAW and tau > 0:
+    tuned = result.get(gainset.TAU_KEY)
+    if control.get("law", EXOJAX_LAW) != EXOJAX_LAW:
+        return None
+    if isinstance(tuned, dict):  # each group's own Tf, tuned with the gains
+        taus = ", ".join(f"{group} {float(t):g}" for group, t in tuned.items())
+        return (
+            f"pid_controller cannot run the law these gains were tuned with: exojax's derivative "
+            f"is low-pass filtered (tau tuned per group, s: {taus}), pid_controller's is not"
+        )
+    if tau > 0:
         return (
             f"pid_controller cannot run the law these gains were tuned with: exojax's derivative "
             f"is low-pass filtered (tau {tau:g} s), pid_controller's is not"
@@ -187,7 +201,7 @@ def ros2_parameters(result: dict) -> dict:
     """gains.yaml's content: the controller manager's rate and plugin, pid_controller's
     parameters for the six joints, the former joint_trajectory_controller gains, and exojax's
     own keys in the `exojax_tuning` node; every value one rcl reads (no null, no empty list)."""
-    gain_set = gainset.from_table(result["gains"])
+    gain_set = gainset.from_json(result)
     control = result["controller"]
     limits = control["torque_limit_nm"]
     # The torque limit the simulation clamped to: the model's, or the one a file lowered it to.
@@ -204,6 +218,16 @@ def ros2_parameters(result: dict) -> dict:
         "law": control.get("law", EXOJAX_LAW),
         "control_period_s": float(control["control_period_s"]),
         "derivative_filter_tau_s": float(control["derivative_tau_s"]),
+        # Each joint's tuned Tf, the one simulated ([control] tune_derivative_tau).
+        **(
+            {
+                TAU_PER_JOINT: dict(
+                    zip(JOINT_NAMES, map(float, gain_set.per_joint()[:, 3]), strict=True)
+                )
+            }
+            if gain_set.derivative_tau is not None
+            else {}
+        ),
         "antiwindup": control["antiwindup"],
         "torque_limit_nm": {k: float(v) for k, v in limits.items()},
         "joint_names": dict(names),
@@ -330,7 +354,10 @@ def from_yaml(raw) -> gainset.GainSet:
     if not isinstance(gains, dict) or not any(name in gains for name in JOINT_NAMES):
         raise GainsError(f"gains.yaml has no {where} per joint ({', '.join(JOINT_NAMES)})")
     gain_set = gainset.from_table(gains, ROS2_GAIN_NAMES, where)
-    info, _ = exojax_keys(raw)
+    info, block = exojax_keys(raw)
+    if info is not None and TAU_PER_JOINT in info:  # each joint's tuned Tf, simulated as such
+        taus = gainset.tau_values(info[TAU_PER_JOINT], JOINT_NAMES, f"{block}.{TAU_PER_JOINT}")
+        gain_set = gain_set.with_tau(taus)
     sides = info.get("sides") if info is not None else None
     if sides == "separate":
         return gain_set
