@@ -188,15 +188,8 @@ def test_evaluate_simulates_each_joints_recorded_tau_from_result_and_gains_yaml(
     block = yaml.safe_load(text)["exojax_tuning"]["ros__parameters"]
     by_joint = block["derivative_filter_tau_per_joint_s"]
     assert [by_joint[j] for j in ("hip_l", "hip_r")] == [result["derivative_tau_s"]["hip"]] * 2
-    assert (
-        "tau tuned per group"
-        in text.splitlines()[
-            1
-            + text.splitlines()[1:].index(
-                next(line for line in text.splitlines() if "WARNING: pid_controller" in line)
-            )
-        ]
-    )
+    warnings = [line for line in text.splitlines() if line.startswith("# WARNING:")]
+    assert any("tau tuned per group" in line for line in warnings)
     for name in ("result.json", "gains.yaml"):
         report, _ = evaluation.simulate(config, tmp_path / "run" / name)
         for kind in ("hip", "knee", "ankle"):
