@@ -103,12 +103,11 @@ def _tau_config(mode="per_joint", method="apso", restarts=1, steps=100, **contro
         (dict(derivative_tau_bounds=(0.01, 0.001)), "0 < lo < hi"),
         (dict(derivative_tau_bounds=(0.0, 0.01)), "0 < lo < hi"),
         (dict(derivative_tau=0.05), "within control.derivative_tau_bounds"),
-        (dict(min_phase_margin_deg=30.0), "cannot be held to a margin floor"),
     ],
 )
 def test_the_configs_refusals_are_one_line(change, message):
-    """A Tf box that is not 0 < lo < hi about derivative_tau, the ros2 law (no filter) and a
-    margin floor beside a tuned Tf are refused in one line."""
+    """A Tf box that is not 0 < lo < hi about derivative_tau and the ros2 law (no filter) are
+    refused in one line."""
     from exojax import config  # noqa: PLC0415
 
     with pytest.raises(config.ConfigError, match=message.replace("(", r"\(")) as err:
@@ -147,23 +146,25 @@ def test_the_tau_coordinates_box_is_derivative_tau_bounds(mode):
 
 
 @pytest.mark.parametrize(
-    "mode, method, restarts",
+    "mode, method, restarts, floor",
     [
-        ("per_joint", "apso", 1),
-        ("joint", "pso", 2),
-        ("cooperative", "spso", 1),
-        ("per_joint", "cmaes", 1),
+        ("per_joint", "apso", 1, {}),
+        ("joint", "pso", 2, {}),
+        ("cooperative", "spso", 1, {}),
+        ("per_joint", "cmaes", 1, {}),
+        ("per_joint", "apso", 1, dict(min_gain_margin_db=6.0, min_phase_margin_deg=30.0)),
     ],
 )
 def test_a_tuned_tau_resumes_to_the_uninterrupted_run_and_stays_in_its_box(
-    tmp_path, stop_and_resume, mode, method, restarts
+    tmp_path, stop_and_resume, mode, method, restarts, floor
 ):
-    """Every mode and method tunes each group's Tf within derivative_tau_bounds; result.json
+    """Every mode and method (and a run held to a margin floor, each loop by its own Tf) tunes
+    each group's Tf within derivative_tau_bounds; result.json
     keeps its gains' kp, ki, kd and records the Tf beside them; a run stopped after one iteration
     resumes to the uninterrupted run's gains and Tf."""
     if method == "cmaes":
         pytest.importorskip("evosax")
-    config = _tau_config(mode=mode, method=method, restarts=restarts, steps=60)
+    config = _tau_config(mode=mode, method=method, restarts=restarts, steps=60, **floor)
     whole, resumed, *_ = stop_and_resume(config, tmp_path, stop_after=1)
     assert resumed["gains"] == whole["gains"]
     assert resumed["derivative_tau_s"] == whole["derivative_tau_s"]
@@ -197,3 +198,52 @@ def test_evaluate_simulates_each_joints_recorded_tau_from_result_and_gains_yaml(
     plain = gains_files.load(tmp_path / "run" / "result.json").values[:, :3]
     untuned, _ = evaluation.simulate(config, plain)
     assert untuned["itae"]["total"] != pytest.approx(result["itae"]["total"], rel=1e-9)
+
+
+# Z-N's gains on the paper's subject, as tests/test_margin_floor.py holds them.
+ZN = np.array([[110.545, 278.03, 10.988], [83.127, 350.45, 4.9294], [30.18, 285.27, 0.7983]])
+
+
+def test_the_margin_floor_holds_each_loop_by_its_own_tau(cycle_task):
+    """With Tf per set the floor's grid margins equal margins.margins' refined ones (each loop
+    linearised with its group's Tf) within 0.05 dB / deg, stability included, on Tf across the
+    box; its closed loop is margins.closed_loop's at any Tf to 1e-9."""
+    from exojax.control import margin_floor, margins  # noqa: PLC0415
+
+    task = dataclasses.replace(
+        cycle_task, control=dataclasses.replace(cycle_task.control, tune_derivative_tau=True)
+    )
+    loops = margin_floor.make_loops(task, 2.0)
+    rng = np.random.default_rng(5)
+    drawn = ZN[None] * np.exp(rng.uniform(np.log(1 / 5), np.log(5), (3, 3, 3)))
+    taus = np.exp(rng.uniform(np.log(0.0005), np.log(0.02), (4, 3)))
+    sets = np.concatenate([np.concatenate([ZN[None], drawn]), taus[..., None]], axis=-1)
+    found = margin_floor.worst(loops, sets)
+    seen = set()
+    for i, gains in enumerate(sets):
+        exact = margins.margins(task, gains, 2.0)
+        for g, kind in enumerate(("hip", "knee", "ankle")):
+            want = exact[kind]
+            assert bool(found.stable[i, g]) == want["stable"], (i, kind)
+            seen.add(want["stable"])
+            for key, got in (
+                ("gain_margin_db", found.gain_margin_db[i, g]),
+                ("phase_margin_deg", found.phase_margin_deg[i, g]),
+            ):
+                expect = np.inf if want[key] is None else want[key]
+                if np.isinf(expect):
+                    assert np.isinf(got), (i, kind, key)
+                else:
+                    assert got == pytest.approx(expect, abs=0.05), (i, kind, key)
+    assert seen == {True, False}, "stable and unstable loops both checked"
+    plant = margins.held_plant(margins.linearise_joints(task, [0.3])[0][0], 1)
+    size = loops.integral_state
+    parts = margin_floor._tau_closed_loop(margin_floor._padded(plant, size), 0)
+    kp, ki, kd, tau = 80.0, 40.0, 3.0, 0.0123
+    alpha = plant.dt / (tau + plant.dt)
+    built = np.tensordot([1.0, alpha, kp, ki, kd, kd * alpha], parts, axes=1)
+    np.testing.assert_allclose(
+        built,
+        margins.closed_loop(margin_floor._padded(plant, size), [kp, ki, kd], tau, 0),
+        atol=1e-9,
+    )

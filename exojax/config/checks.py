@@ -346,12 +346,6 @@ def _tau_checks(config: Config) -> list[tuple[bool, str]]:
             'control.tune_derivative_tau needs swarm.space = "log" (the filter\'s box is '
             "searched in log space)",
         ),
-        (
-            control.min_gain_margin_db == 0 and control.min_phase_margin_deg == 0,
-            "control.tune_derivative_tau cannot be held to a margin floor (its loops are "
-            "linearised at one derivative_tau): set control.min_gain_margin_db and "
-            "min_phase_margin_deg to 0",
-        ),
     ]
 
 

@@ -27,6 +27,11 @@ of the paper's model and 0.02 on unstable ones (`tests/test_margin_floor.py` hol
 0.05). Stability is read from the closed loop's eigenvalues, batched: its matrix is affine in
 the gains.
 
+Where each set carries its groups' filter Tf (`[control] tune_derivative_tau`, gains (n, K, 4)),
+Kd's term is computed per set, Kd D_alpha(z) z^-d P(z) with alpha = T / (Tf + T), and the closed
+loop, affine in Kp, Ki, Kd, alpha and Kd alpha (`margins.closed_loop`'s entries are), is built
+from those parts: each loop held by its own group's filter.
+
 This module is pure: no files, no printing.
 """
 
@@ -78,6 +83,13 @@ class Loops(NamedTuple):
     closed_base: np.ndarray  # (R, Q, N, N) the closed loop at zero gains
     closed_per_gain: np.ndarray  # (3, R, Q, N, N) its change per unit of Kp, Ki, Kd
     integral_state: int  # the index of the error's integral in the closed loop's state
+    # Where the filter's Tf is tuned (the "exojax" law; None otherwise): the grid's z (F,),
+    # z^-d P(z) and z^-d I(z) P(z) (2, R, Q, F) complex, and the closed loop's parts (6, R, Q,
+    # N, N), of 1, alpha, Kp, Ki, Kd and Kd alpha (`_tau_closed_loop`).
+    z: np.ndarray | None = None
+    plant: np.ndarray | None = None
+    closed_tau: np.ndarray | None = None
+    control_period: float = 0.0
 
 
 def floor_of(control) -> Floor:
@@ -140,6 +152,20 @@ def make_loops(
     )
     on_kd = speed if speed is not None else response * derivative
     per_gain = np.stack([response, response * integral, on_kd], axis=1)
+    tuned = {}
+    if task.control.tune_derivative_tau and law == "exojax":
+        tuned = {
+            "z": z,
+            "plant": np.stack([response, response * integral]),
+            "closed_tau": np.moveaxis(
+                np.array(
+                    [[_tau_closed_loop(_padded(p, size), delay) for p in row] for row in plants]
+                ),
+                2,
+                0,
+            ),
+            "control_period": control_period,
+        }
     return Loops(
         responses=np.stack([per_gain.real, per_gain.imag], axis=-1)
         .reshape(len(plants), 3, -1)
@@ -148,6 +174,35 @@ def make_loops(
         closed_base=affine[:, :, 0],
         closed_per_gain=np.moveaxis(affine[:, :, 1:], 2, 0),
         integral_state=size,
+        **tuned,
+    )
+
+
+def _tau_closed_loop(plant, delay: int) -> np.ndarray:
+    """(6, N, N): `margins.closed_loop` of the "exojax" law (with its integral state) as
+    B0 + alpha B_alpha + Kp A_p + Ki A_i + Kd (A_d + alpha A_da), read from evaluations at two
+    filters (alpha = 1/2 and about 1/4): its entries are affine in Kp, Ki, alpha and Kd alpha."""
+    period = plant.dt
+    taus = (period, 3.0 * period)
+    alphas = [period / (t + period) for t in taus]  # as margins.closed_loop computes it
+
+    def at(kp, ki, kd, tau):
+        return margins.closed_loop(plant, [kp, ki, kd], tau, delay, "exojax")
+
+    one = [at(0.0, 1.0, 0.0, t) for t in taus]
+    base = [2 * o - at(0.0, 2.0, 0.0, t) for o, t in zip(one, taus, strict=True)]
+    on_kd = [at(0.0, 1.0, 1.0, t) - o for o, t in zip(one, taus, strict=True)]
+    span = alphas[0] - alphas[1]
+    base_alpha, kd_alpha = (base[0] - base[1]) / span, (on_kd[0] - on_kd[1]) / span
+    return np.stack(
+        [
+            base[0] - alphas[0] * base_alpha,
+            base_alpha,
+            at(1.0, 1.0, 0.0, taus[0]) - one[0],
+            one[0] - base[0],
+            on_kd[0] - alphas[0] * kd_alpha,
+            kd_alpha,
+        ]
     )
 
 
@@ -194,7 +249,7 @@ def _grid(plants) -> np.ndarray:
 
 
 def per_joint(gains, groups: int) -> np.ndarray:
-    """Gain sets (n, K, 3) as each joint's (n, 6, 3): a kind's set serves both legs (K = 3)."""
+    """Gain sets (n, K, C) as each joint's (n, 6, C): a kind's set serves both legs (K = 3)."""
     gains = np.asarray(gains, dtype=float)
     if groups == len(JOINT_NAMES):
         return gains
@@ -206,26 +261,59 @@ def joint_margins(loops: Loops, gains) -> Worst:
 
     Args:
         loops: `make_loops`' plants.
-        gains: (n, R, 3) Kp, Ki, Kd per joint.
+        gains: (n, R, 3) Kp, Ki, Kd per joint; (n, R, 4) with each joint's filter Tf, where the
+            loops were made for it (`Loops.closed_tau`).
 
     Returns:
         Worst with (n, R, Q) arrays: a stable loop's gain margin over the crossings with
         |L| < 1, an unstable one's the crossing nearest 0 dB (signed), as `margins.loop_margins`.
     """
     gains = np.asarray(gains, dtype=float)
-    n = len(gains)
-    joints, poses = loops.closed_base.shape[:2]
-    # L (R, n, Q, F), its parts: float32 on the grid (rounding moves a crossing by far less than
-    # the grid's step), the crossings then interpolated in float64.
-    by_joint = np.swapaxes(gains, 0, 1).astype(np.float32)[..., None]
-    parts = loops.responses
-    product = sum(by_joint[:, :, g] * parts[:, None, g] for g in range(3))
-    product = product.reshape(joints, n, poses, loops.points, 2)
-    re, im = product[..., 0], product[..., 1]
-    stable = np.swapaxes(_stable(loops, gains), 0, 1)
+    if gains.shape[-1] == 4:
+        re, im, stable = _tuned_tau_loops(loops, gains)
+    else:
+        n = len(gains)
+        joints, poses = loops.closed_base.shape[:2]
+        # L (R, n, Q, F), its parts: float32 on the grid (rounding moves a crossing by far less
+        # than the grid's step), the crossings then interpolated in float64.
+        by_joint = np.swapaxes(gains, 0, 1).astype(np.float32)[..., None]
+        parts = loops.responses
+        product = sum(by_joint[:, :, g] * parts[:, None, g] for g in range(3))
+        product = product.reshape(joints, n, poses, loops.points, 2)
+        re, im = product[..., 0], product[..., 1]
+        stable = np.swapaxes(_stable(loops, gains), 0, 1)
     gm = _gain_margins(re, im, stable)
     pm = _phase_margins(re, im)
     return Worst(*(np.swapaxes(v, 0, 1) for v in (gm, pm, stable)))
+
+
+def _tuned_tau_loops(loops: Loops, gains):
+    """L's parts (R, n, Q, F) float32 each and the closed loops' stability (R, n, Q) of sets
+    (n, R, 4) whose joints each run their own filter Tf."""
+    if loops.closed_tau is None:
+        raise ValueError("gains with a Tf column need loops made with tune_derivative_tau on")
+    kp, ki, kd, tau = (np.swapaxes(gains[..., c], 0, 1) for c in range(4))  # (R, n)
+    period = loops.control_period
+    alpha = period / (tau + period)
+    z = loops.z.astype(np.complex64)
+    # Kd's term per set: D(z) = (alpha / T) (z - 1) / (z - (1 - alpha)), the law's filter.
+    derivative = (alpha[..., None] / period) * (z - 1) / (z - (1 - alpha[..., None]))
+    on_angle, on_integral = (p.astype(np.complex64)[:, None] for p in loops.plant)  # (R, 1, Q, F)
+    product = (
+        kp[..., None, None] * on_angle
+        + ki[..., None, None] * on_integral
+        + (kd[..., None] * derivative.astype(np.complex64))[:, :, None, :] * on_angle
+    )
+    coefficients = np.stack([np.ones_like(alpha), alpha, kp, ki, kd, kd * alpha], axis=-1)
+    matrix = np.einsum("rng,grqij->nrqij", coefficients, loops.closed_tau)
+    i = loops.integral_state  # without Ki, as `_stable` reads it
+    matrix[..., i, i] = np.where(gains[..., 1, None] == 0.0, 0.0, matrix[..., i, i])
+    stable = np.abs(np.linalg.eigvals(matrix)).max(axis=-1) < 1.0
+    return (
+        product.real.astype(np.float32),
+        product.imag.astype(np.float32),
+        np.swapaxes(stable, 0, 1),
+    )
 
 
 def _stable(loops: Loops, gains) -> np.ndarray:
