@@ -16,6 +16,11 @@ The derivative filter as a choice: `--taus 1,2,5,10,20` tunes the "exojax" law o
 time constant (ms, `[control] derivative_tau`) at each rate asked for, e.g.
 
     python benchmarks/law_rates.py --laws exojax --rates 1000 --taus 1,2,5,10,20 --out runs/taus
+
+and `--tune-tau` tunes each group's filter time constant with the gains (`[control]
+tune_derivative_tau`, centred on derivative_tau, within derivative_tau_bounds) instead:
+
+    python benchmarks/law_rates.py --laws exojax --rates 1000 --tune-tau --out runs/tuned-tau
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ import numpy as np
 from exojax import config as cfg
 from exojax import evaluation, tuning
 from exojax.control import disk_margins, margins
+from exojax.core import gainset
 
 HARDWARE = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "hardware.toml"
 RATES = {1000: 1, 500: 2, 250: 4}  # Hz -> control_every on the 1 ms physics step
@@ -39,14 +45,23 @@ LAWS = ("exojax", "ros2")
 DEFAULT_TAU = 0.005  # s, [control] derivative_tau's default: its rows say nothing of the filter
 
 
-def row(law: str, hz: int, iterations: int, out: pathlib.Path, tau_ms: float | None = None) -> dict:
+def row(
+    law: str,
+    hz: int,
+    iterations: int,
+    out: pathlib.Path,
+    tau_ms: float | None = None,
+    tune_tau: bool = False,
+) -> dict:
     """One tune and its evaluation: `law` at `hz`, the "exojax" law's filter at `tau_ms` ms (None:
-    the config's, 5 ms)."""
+    the config's, 5 ms), or with `tune_tau` each group's filter tuned with the gains."""
     config = cfg.load(HARDWARE)
     config = cfg.override(config, iterations=iterations, backend="mujoco")
     control = dataclasses.replace(config.control, law=law)
     if tau_ms is not None:
         control = dataclasses.replace(control, derivative_tau=tau_ms / 1000)
+    if tune_tau:
+        control = dataclasses.replace(control, tune_derivative_tau=True)
     config = cfg.validate(
         dataclasses.replace(
             config, loop=dataclasses.replace(config.loop, control_every=RATES[hz]), control=control
@@ -54,8 +69,10 @@ def row(law: str, hz: int, iterations: int, out: pathlib.Path, tau_ms: float | N
     )
     started = time.perf_counter()
     name = f"{law}-{hz}" if tau_ms is None else f"{law}-{hz}-tau{tau_ms:g}ms"
+    name += "-tuned-tau" if tune_tau else ""
     result = tuning.run(config, out / name, force=True)
-    metrics, traces = evaluation.simulate(config, result["gains"], "mujoco")
+    # The gains with each group's tuned Tf where there are (result.json's derivative_tau_s).
+    metrics, traces = evaluation.simulate(config, gainset.from_json(result), "mujoco")
     limit = np.asarray(list(result["controller"]["torque_limit_nm"].values()), float)
     every = RATES[hz]
     updates = np.abs(np.asarray(traces["ctrl"]))[::every]
@@ -68,6 +85,8 @@ def row(law: str, hz: int, iterations: int, out: pathlib.Path, tau_ms: float | N
         "rate_hz": hz,
         # the "exojax" law's derivative filter (s); the "ros2" law has none
         "derivative_tau_s": config.control.derivative_tau if law == "exojax" else None,
+        # each group's tuned filter (s) where it was tuned with the gains, else None
+        "tuned_derivative_tau_s": result.get(gainset.TAU_KEY),
         # the set itself, so that any later check of a row (its held loops' margins, say) can be
         # rerun on it
         "gains": result["gains"],
@@ -117,7 +136,13 @@ def table(rows: list[dict]) -> str:
             f"({r['disk_joint_loop_at_a_time']})"
         )
         law = r["law"]
-        if r.get("derivative_tau_s") is not None and r["derivative_tau_s"] != DEFAULT_TAU:
+        if r.get("tuned_derivative_tau_s"):
+            law += (
+                " (Tf tuned: "
+                + ", ".join(f"{g} {1000 * t:.2g}" for g, t in r["tuned_derivative_tau_s"].items())
+                + " ms)"
+            )
+        elif r.get("derivative_tau_s") is not None and r["derivative_tau_s"] != DEFAULT_TAU:
             law += f" (Tf {1000 * r['derivative_tau_s']:g} ms)"
         lines.append(
             f"| {law} | {r['rate_hz']:,} Hz".replace(",", " ")
@@ -135,6 +160,11 @@ def main(argv=None) -> int:
     p.add_argument("--laws", default=",".join(LAWS), help="comma-separated, of " + ", ".join(LAWS))
     p.add_argument("--rates", default=",".join(map(str, RATES)), help="Hz, of 1000, 500, 250")
     p.add_argument("--taus", default="", help='ms, the "exojax" law\'s filters (default: 5 ms)')
+    p.add_argument(
+        "--tune-tau",
+        action="store_true",
+        help="tune each group's filter time constant with the gains (the exojax law's rows)",
+    )
     args = p.parse_args(argv)
     laws, rates = args.laws.split(","), [int(r) for r in args.rates.split(",")]
     taus = [float(t) for t in args.taus.split(",")] if args.taus else [None]
@@ -144,7 +174,8 @@ def main(argv=None) -> int:
     for law in laws:
         for hz in rates:
             for tau_ms in taus if law == "exojax" else [None]:
-                rows.append(row(law, hz, args.iterations, args.out, tau_ms))
+                tune_tau = args.tune_tau and law == "exojax"
+                rows.append(row(law, hz, args.iterations, args.out, tau_ms, tune_tau))
                 print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "rows.json").write_text(json.dumps(rows, indent=2) + "\n")
