@@ -137,10 +137,11 @@ def table(rows: list[dict]) -> str:
         )
         law = r["law"]
         if r.get("tuned_derivative_tau_s"):
+            # " / " between groups: the line's commas become spaces (the rate's thousands).
             law += (
-                " (Tf tuned: "
-                + ", ".join(f"{g} {1000 * t:.2g}" for g, t in r["tuned_derivative_tau_s"].items())
-                + " ms)"
+                " (Tf tuned, ms: "
+                + " / ".join(f"{g} {1000 * t:.3g}" for g, t in r["tuned_derivative_tau_s"].items())
+                + ")"
             )
         elif r.get("derivative_tau_s") is not None and r["derivative_tau_s"] != DEFAULT_TAU:
             law += f" (Tf {1000 * r['derivative_tau_s']:g} ms)"

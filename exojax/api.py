@@ -34,8 +34,9 @@ class Result:
 
     @property
     def gains(self) -> gainset.GainSet:
-        """The tuned gain set (3 joint kinds, or 6 joints when the sides were tuned apart)."""
-        return gainset.from_table(self.data["gains"])
+        """The tuned gain set (3 joint kinds, or 6 joints when the sides were tuned apart), with
+        each group's filter Tf where it was tuned (`[control] tune_derivative_tau`)."""
+        return gainset.from_json(self.data)
 
     @property
     def zn_gains(self) -> gainset.GainSet:

@@ -247,3 +247,27 @@ def test_the_margin_floor_holds_each_loop_by_its_own_tau(cycle_task):
         margins.closed_loop(margin_floor._padded(plant, size), [kp, ki, kd], tau, 0),
         atol=1e-9,
     )
+
+
+def test_the_comparison_tunes_and_verifies_each_groups_tau(tmp_path):
+    """`exojax compare` with a tuned Tf: every run records its groups' Tf, its gains file holds
+    them, and its C-engine verification (evaluate of that file) gives the tune's ITAE."""
+    import json  # noqa: PLC0415
+
+    from exojax.experiments import compare  # noqa: PLC0415
+
+    config = tmp_path / "c.toml"
+    config.write_text(
+        '[run]\nsteps = 60\nbackend = "mujoco"\n[control]\ntune_derivative_tau = true\n'
+        "[swarm]\nparticles = 4\niterations = 2\n"
+    )
+    out = tmp_path / "cmp"
+    assert compare.main(["--config", str(config), "--out", str(out), "--seeds", "1"]) == 0
+    results = json.loads((out / "results.json").read_text())
+    for method in ("pso", "apso"):
+        (run,) = results["methods"][method]
+        assert set(run["derivative_tau_s"]) == {"hip", "knee", "ankle"}
+        saved = json.loads((out / run["gains_file"]).read_text())
+        assert saved["derivative_tau_s"] == run["derivative_tau_s"]
+        for kind in ("hip", "knee", "ankle"):
+            assert run["metrics"]["itae"][kind] == pytest.approx(run["tune_itae"][kind], rel=1e-9)

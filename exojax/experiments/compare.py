@@ -84,13 +84,13 @@ def directory(out: pathlib.Path) -> lifecycle.RunDir:
     return lifecycle.RunDir(out, OUTPUTS, kind="comparison", resume_from=None)
 
 
-def _verify(config, gains: dict, eval_dir: pathlib.Path) -> dict:
-    """The C engine's metrics for a gain set (its table form), written as `python -m exojax
-    evaluate` does."""
+def _verify(config, content: dict, eval_dir: pathlib.Path) -> dict:
+    """The C engine's metrics for a gain set (a gains file's content: its table form, and each
+    group's tuned Tf where it has them), written as `python -m exojax evaluate` does."""
     from exojax import api, evaluation  # noqa: PLC0415
     from exojax.core import gainset  # noqa: PLC0415
 
-    metrics = api.evaluate(gainset.from_table(gains), config, "mujoco")
+    metrics = api.evaluate(gainset.from_json(content), config, "mujoco")
     evaluation.write(eval_dir, metrics.data, metrics.traces, metrics.gains)
     return metrics.data
 
@@ -184,6 +184,7 @@ def _verify_all(config, out: pathlib.Path, results_of: dict) -> tuple[dict, floa
     """Every run's gain set written to gains/ and re-simulated on the C engine into eval/, its
     metrics added to its run entry; ({method: [gains file]}, the largest relative gap between
     the ITAE while tuning and the re-simulation's)."""
+    from exojax.core import gainset  # noqa: PLC0415
     from exojax.runs import progress  # noqa: PLC0415
 
     gains_dir = out / "gains"
@@ -195,11 +196,11 @@ def _verify_all(config, out: pathlib.Path, results_of: dict) -> tuple[dict, floa
         for run in results_of[method]:
             name = method if run["seed"] is None else f"{method}_seed{run['seed']}"
             path = gains_dir / f"{name}.json"
-            path.write_text(
-                json.dumps({"method": method, "seed": run["seed"], "gains": run["gains"]}, indent=2)
-                + "\n"
-            )
-            run["metrics"] = _verify(config, run["gains"], out / "eval" / name)
+            content = {"method": method, "seed": run["seed"], "gains": run["gains"]}
+            if gainset.TAU_KEY in run:  # each group's tuned filter Tf, beside the gains
+                content[gainset.TAU_KEY] = run[gainset.TAU_KEY]
+            path.write_text(json.dumps(content, indent=2) + "\n")
+            run["metrics"] = _verify(config, content, out / "eval" / name)
             # Paths relative to the comparison directory, so it can move.
             run["gains_file"] = f"gains/{name}.json"
             run["eval_dir"] = f"eval/{name}"

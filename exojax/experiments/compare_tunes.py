@@ -59,6 +59,7 @@ def tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict,
     is left for its one gain set. Tunes finished earlier are read back, the others run together
     (`tune_batch`); None where `stop_after` ended them."""
     from exojax import config as cfg  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
 
     configs = {
         f"{method}_seed{seed}": cfg.override(config, method=method, seed=seed)
@@ -84,6 +85,8 @@ def tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict,
             {
                 "seed": run_config.run.seed,
                 "gains": result["gains"],
+                # Each group's tuned filter Tf where it was tuned ([control] tune_derivative_tau).
+                **({gainset.TAU_KEY: result[gainset.TAU_KEY]} if gainset.TAU_KEY in result else {}),
                 "tune_itae": result["itae"],
                 # Each swarm's best as scored while tuning, beside the other swarms' particles.
                 "swarm_best_itae": {n: v[-1] for n, v in history["best"].items()},
@@ -104,7 +107,7 @@ def checks(config, task, result: dict, zn_result: dict) -> dict:
     from exojax.core import gainset  # noqa: PLC0415
     from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
-    gains = gainset.from_table(result["gains"])
+    gains = gainset.from_json(result)
     if "margins" not in result:
         found = tuning_result.stability_margins(task, config, gains)
     else:
