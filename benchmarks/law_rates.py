@@ -139,7 +139,7 @@ def table(rows: list[dict]) -> str:
         if r.get("tuned_derivative_tau_s"):
             # " / " between groups: the line's commas become spaces (the rate's thousands).
             law += (
-                " (Tf tuned, ms: "
+                " (Tf tuned in ms: "
                 + " / ".join(f"{g} {1000 * t:.3g}" for g, t in r["tuned_derivative_tau_s"].items())
                 + ")"
             )
