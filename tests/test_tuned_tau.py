@@ -115,12 +115,17 @@ def test_the_configs_refusals_are_one_line(change, message):
     assert "\n" not in str(err.value)
 
 
-def test_the_cohort_and_the_methods_study_refuse_a_tuned_tau():
-    """What tunes the gains alone says so in one line rather than ignore the key."""
+def test_the_cohort_and_the_methods_study_refuse_a_tuned_tau(tmp_path):
+    """What tunes the gains alone says so in one line rather than ignore the key: the cohort
+    before it writes anything."""
     from exojax import config  # noqa: PLC0415
+    from exojax.cohort import pipeline  # noqa: PLC0415
 
     with pytest.raises(config.ConfigError, match="the cohort tunes the gains alone"):
-        config.require_gains_alone(_tau_config(), "the cohort")
+        pipeline.run(_tau_config(), tmp_path / "cohort")
+    assert not (tmp_path / "cohort").exists()
+    with pytest.raises(config.ConfigError, match=r"the methods study \(x\) tunes the gains"):
+        config.require_gains_alone(_tau_config(), "the methods study (x)")
     config.require_gains_alone(config.default_config(), "the cohort")  # off: nothing said
 
 
