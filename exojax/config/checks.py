@@ -40,6 +40,16 @@ def require_method(method: str) -> None:
         raise ConfigError("swarm.method 'cmaes' needs evosax: pip install evosax==0.3.2")
 
 
+def require_gains_alone(config: Config, what: str) -> None:
+    """Refuse, in one line, a configuration that tunes the filter's Tf (`[control]
+    tune_derivative_tau`) where `what` (the cohort, the methods study) tunes the gains alone."""
+    if config.control.tune_derivative_tau:
+        raise ConfigError(
+            f"{what} tunes the gains alone: set control.tune_derivative_tau = false (it is "
+            "tuned by exojax tune and exojax compare)"
+        )
+
+
 def require_mjx_impl(impl: str) -> None:
     """A missing optional package as one line, before anything runs."""
     if impl == "warp" and importlib.util.find_spec("warp") is None:
@@ -311,6 +321,34 @@ def _worlds_checks(config: Config) -> list[tuple[bool, str]]:
     ]
 
 
+def _tau_checks(config: Config) -> list[tuple[bool, str]]:
+    """`[control] tune_derivative_tau` and its box: the exojax law (the only one with a filter),
+    a box 0 < lo < hi holding derivative_tau (the search's centre), the log box."""
+    control = config.control
+    bounds = tuple(control.derivative_tau_bounds)
+    box_ok = len(bounds) == 2 and 0 < bounds[0] < bounds[1]
+    if not control.tune_derivative_tau:
+        return [(box_ok, "control.derivative_tau_bounds must be [lo, hi] s with 0 < lo < hi")]
+    return [
+        (box_ok, "control.derivative_tau_bounds must be [lo, hi] s with 0 < lo < hi"),
+        (
+            control.law == "exojax",
+            'control.tune_derivative_tau needs control.law = "exojax" (the ros2 law has no '
+            "derivative filter)",
+        ),
+        (
+            not box_ok or bounds[0] <= control.derivative_tau <= bounds[1],
+            "control.derivative_tau must lie within control.derivative_tau_bounds (it is the "
+            "search's centre) where control.tune_derivative_tau is on",
+        ),
+        (
+            config.swarm.space == "log",
+            'control.tune_derivative_tau needs swarm.space = "log" (the filter\'s box is '
+            "searched in log space)",
+        ),
+    ]
+
+
 def validate(config: Config) -> Config:
     """Reject values that would make the run meaningless; returns config unchanged.
 
@@ -417,6 +455,7 @@ def validate(config: Config) -> Config:
             "loop.velocity_noise_std needs control.reference_and_state_interfaces = "
             '["position", "velocity"] (no other law reads a velocity)',
         ),
+        *_tau_checks(config),
         *(
             # inf and NaN are refused by _finite_checks, first.
             (getattr(config.control, key) >= 0, f"control.{key} must be 0 (off) or positive")

@@ -59,6 +59,7 @@ def tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict,
     is left for its one gain set. Tunes finished earlier are read back, the others run together
     (`tune_batch`); None where `stop_after` ended them."""
     from exojax import config as cfg  # noqa: PLC0415
+    from exojax.core import gainset  # noqa: PLC0415
 
     configs = {
         f"{method}_seed{seed}": cfg.override(config, method=method, seed=seed)
@@ -84,6 +85,8 @@ def tune_all(config, task, out: pathlib.Path, seeds: list[int], zn_result: dict,
             {
                 "seed": run_config.run.seed,
                 "gains": result["gains"],
+                # Each group's tuned filter Tf where it was tuned ([control] tune_derivative_tau).
+                **({gainset.TAU_KEY: result[gainset.TAU_KEY]} if gainset.TAU_KEY in result else {}),
                 "tune_itae": result["itae"],
                 # Each swarm's best as scored while tuning, beside the other swarms' particles.
                 "swarm_best_itae": {n: v[-1] for n, v in history["best"].items()},
@@ -104,7 +107,7 @@ def checks(config, task, result: dict, zn_result: dict) -> dict:
     from exojax.core import gainset  # noqa: PLC0415
     from exojax.tuning import result as tuning_result  # noqa: PLC0415
 
-    gains = gainset.from_table(result["gains"])
+    gains = gainset.from_json(result)
     if "margins" not in result:
         found = tuning_result.stability_margins(task, config, gains)
     else:
@@ -132,10 +135,15 @@ def tune_batch(task, out: pathlib.Path, configs: dict, zn_result: dict, stop_aft
     choices = prepare_runs(out, configs, zn_result)
     # What the runs share but method and seed: the engine, the sides.
     first = next(iter(configs.values()))
-    centre = zn_stage.zn_centre(zn_result, gainset.groups_of(first.run.sides))
+    centre = zn_stage.with_tau(
+        zn_stage.zn_centre(zn_result, gainset.groups_of(first.run.sides)), first.control
+    )
     # Every run is scored on the one task (scenario 0): runs as scenarios of one model.
     runs = [
-        tuning_loop.Run((0,), c.swarm, c.run.seed, centre, c.run.mode) for c in configs.values()
+        tuning_loop.Run(
+            (0,), c.swarm, c.run.seed, centre, c.run.mode, tau_bounds=c.control.tau_bounds
+        )
+        for c in configs.values()
     ]
     batch = batch_directory(out, list(configs))
     say(f"{len(runs)} tunes ({', '.join(configs)}) in one engine call per iteration")
