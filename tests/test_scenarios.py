@@ -390,3 +390,21 @@ def test_worlds_put_from_the_first_equal_their_own_puts():
         same = jax.tree_util.tree_map(scenarios_mjx._same, device, own)
         assert jax.tree_util.tree_all(same)
     assert not scenarios_mjx._same(built[5].mjx_model.geom_margin, built[0].mjx_model.geom_margin)
+
+
+def test_warps_data_is_one_axis_to_vmap():
+    """MuJoCo Warp's Data is one vmappable value to JAX: its scenario axis is one entry (None
+    where no field varies), and a field that varies between scenarios is refused."""
+    from mujoco.mjx.warp import types as warp_types  # noqa: PLC0415
+
+    from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
+
+    fields = [f.name for f in warp_types.DataWarp.fields()]
+    shared = warp_types.DataWarp(**dict.fromkeys(fields))
+    assert scenarios_mjx.vmap_axes({"data0": {"_impl": shared}, "qref": 0}) == {
+        "data0": {"_impl": None},
+        "qref": 0,
+    }
+    varied = warp_types.DataWarp(**{**dict.fromkeys(fields), fields[0]: 0})
+    with pytest.raises(ValueError, match="Warp Data differ"):
+        scenarios_mjx.vmap_axes({"data0": {"_impl": varied}})

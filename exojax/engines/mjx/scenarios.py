@@ -375,9 +375,30 @@ def make_program(task, axes: rollout_mjx.Device, impl: str = "jax", **rollout_op
     "jax", (P, S, K, 3) -> (P, S, K) for "warp" (`scenario_inner`). `task` is any one of the
     scenarios (they share what the rollout closes over: addresses, step, control)."""
     rollout = rollout_mjx.make_rollout(task, **rollout_options)
+    axes = vmap_axes(axes)
     if scenario_inner(impl):
         return jax.vmap(jax.vmap(rollout, in_axes=(axes, 0)), in_axes=(None, 0))
     return jax.vmap(jax.vmap(rollout, in_axes=(None, 0)), in_axes=(axes, 0))
+
+
+def vmap_axes(axes):
+    """The scenario axes as vmap reads them. MuJoCo Warp's Data (`mujoco.mjx.warp.types.DataWarp`)
+    is registered with JAX as one vmappable value, which vmap takes as a leaf: its axis is one
+    entry, None where none of its fields has a scenario axis, not a tree of its fields.
+
+    Raises:
+        ValueError: a Warp Data field that differs between scenarios (one program cannot).
+    """
+    from mujoco.mjx.warp import types as warp_types  # noqa: PLC0415 (MJX's own, without warp)
+
+    def one(node):
+        if isinstance(node, warp_types.DataWarp):
+            if jax.tree_util.tree_leaves(node):  # None is no leaf: these are scenario axes
+                raise ValueError("the scenarios' Warp Data differ, which one program cannot vary")
+            return None
+        return node
+
+    return jax.tree_util.tree_map(one, axes, is_leaf=lambda n: isinstance(n, warp_types.DataWarp))
 
 
 def split_program(program, stacked: Stacked, mesh, split_axis: int, inner: bool):
