@@ -121,6 +121,12 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
         data0 = mjx.make_data(
             mj_model, impl="warp", naconmax=contacts * batch, njmax=constraint_rows(mj_model)
         )
+    return device_of(task, mjx_model, data0)
+
+
+def device_of(task: Task, mjx_model, data0) -> Device:
+    """`task`'s Device on a put model and its data: the task's initial state, reference, limits,
+    noise (the evaluation stream's) and, where its law reads it, the reference's velocity."""
     data0 = data0.replace(qpos=jnp.asarray(task.qpos0), qvel=jnp.asarray(task.qvel0))
     return Device(
         mjx_model,

@@ -291,8 +291,8 @@ def _fields_put(tasks: list, devices: list) -> dict | None:
 
 
 def _with_fields(base, task, fields: dict):
-    """`base` (the first world's Device) with `task`'s model fields `fields` replaced, its
-    initial state, reference, limits, noise and velocity reference its own (as `put` sets them)."""
+    """`base` (the first world's Device) with `task`'s model fields `fields` replaced, the rest
+    of the Device `task`'s own (`rollout_mjx.device_of`, as `put` makes it)."""
     model = base.mjx_model
     top, nested = {}, {}
     for path, name in fields.items():
@@ -307,17 +307,7 @@ def _with_fields(base, task, fields: dict):
         for path, value in values.items():
             part = _replaced(part, path, value)
         top[head] = part
-    model = model.replace(**top)
-    data0 = base.data0.replace(qpos=jnp.asarray(task.qpos0), qvel=jnp.asarray(task.qvel0))
-    velocity = task.velocity_reference if task.control.pid_law.velocity else np.zeros((0, 6))
-    return base._replace(
-        mjx_model=model,
-        data0=data0,
-        qref=jnp.asarray(task.qref),
-        limit=jnp.asarray(task.adr.torque_limit),
-        noise=jnp.asarray(task.noise()),
-        vref=jnp.asarray(velocity),
-    )
+    return rollout_mjx.device_of(task, model.replace(**top), base.data0)
 
 
 def _staging_device():
