@@ -10,6 +10,10 @@
 #   bash benchmarks/gpu_robust.sh certify   # the MJX set (else the C engine's) and the
 #                                           # exact-model paper set, each on DRAWS (1000) fresh
 #                                           # worlds on the C engine, every core
+#   MJX_IMPL=warp bash benchmarks/gpu_robust.sh mjx   # the tune on MJX with Warp's kernels
+#                                           # (warp's parts unpacked: gpu_setup.sh), as
+#                                           # warp_tune; RESUME=1 continues a run that an
+#                                           # earlier call of the held machine left unfinished
 #   bash benchmarks/gpu_robust.sh all       # c, then mjx in what is left less CERT_RESERVE
 #                                           # (ITERATIONS unset: as many as should end in
 #                                           # it), then certify
@@ -52,6 +56,12 @@ case ${SCALE:-full} in
     ;;
   *) echo "SCALE must be full or tiny" >&2; exit 2 ;;
 esac
+mjx_name=mjx_tune tune_config=$config
+if [ "${MJX_IMPL:-jax}" = warp ]; then
+  sed -e 's/^mjx_impl = "jax"$/mjx_impl = "warp"/' "$config" >"$runs/warp.toml"
+  grep -q '^mjx_impl = "warp"$' "$runs/warp.toml" || { echo "no mjx_impl in $config" >&2; exit 2; }
+  tune_config=$runs/warp.toml mjx_name=warp_tune
+fi
 
 timed() {  # timed NAME KIND DIR LIMIT COMMAND...: run with a limit, log it, append its row
   local name=$1 kind=$2 dir=$3 limit=$4 start rc wall
@@ -72,8 +82,10 @@ timed() {  # timed NAME KIND DIR LIMIT COMMAND...: run with a limit, log it, app
 }
 
 tune() {  # tune NAME ENGINE ITERATIONS LIMIT
-  timed "$1" tune "$runs/$1" "$4" "$py" -m exojax tune --config "$config" --backend "$2" \
-    --iterations "$3" --particles "$particles" --out "$runs/$1" --force
+  local flag=--force
+  [ -n "${RESUME:-}" ] && [ -d "$runs/$1/checkpoints" ] && flag=--resume
+  timed "$1" tune "$runs/$1" "$4" "$py" -m exojax tune --config "$tune_config" --backend "$2" \
+    --iterations "$3" --particles "$particles" --out "$runs/$1" "$flag"
   [ -f "$runs/$1/result.json" ] && cp "$runs/$1/result.json" "$out/$1-result.json"
   return 0
 }
@@ -95,15 +107,15 @@ case $stage in
     tune c_tune mujoco "$c_iterations" "${C_LIMIT:-150}"
     ;;
   mjx)
-    tune mjx_tune mjx "$iterations" "${LIMIT:-540}"
+    tune "$mjx_name" mjx "$iterations" "${LIMIT:-540}"
     ;;
   certify)
     first=$(left 0)
     first=$((first < ${CERT_LIMIT:-90} ? first : ${CERT_LIMIT:-90}))
     # The robust set of the MJX tune where it finished, else the C engine's (few iterations);
     # the exact-model set on the same worlds (certify's seed) for the side by side.
-    if [ -f "$runs/mjx_tune/result.json" ]; then
-      certify_one certify_robust_mjx "$runs/mjx_tune/result.json" "$first"
+    if [ -f "$runs/$mjx_name/result.json" ]; then
+      certify_one "certify_robust_${mjx_name%_tune}" "$runs/$mjx_name/result.json" "$first"
       certify_one certify_exact "$exact" "$(left 0)"
     else
       echo "== no MJX set (its tune did not finish): the exact set, then the C engine's" |
