@@ -111,6 +111,21 @@ def test_the_factor_is_one_inside_the_floor_and_above_one_past_it(loops):
     np.testing.assert_array_equal(hard.factor(calm[None]), np.ones((1, 3)))
 
 
+def test_several_floors_on_threads_give_each_floors_own_factor(loops):
+    """`factors` over a robust tune's worlds (here three floors of different weights and a
+    scenario without one) equals each floor's factor computed alone, to the bit, on one thread
+    or four."""
+    floors = [
+        margin_floor.MarginFloor(loops, margin_floor.Floor(6.0, 30.0, w)) for w in (10.0, 100.0)
+    ]
+    floors = [floors[0], None, floors[1], margin_floor.MarginFloor(loops, margin_floor.Floor(6.0))]
+    sets = _sets()
+    alone = np.stack([np.ones((len(sets), 3)) if f is None else f.factor(sets) for f in floors])
+    assert (alone[0] > 1).any() and (alone[2] != alone[0]).any()
+    for threads in (1, 4):
+        np.testing.assert_array_equal(margin_floor.factors(floors, sets, threads), alone)
+
+
 def test_the_floors_weight_is_the_configs(tmp_path, capsys):
     """`[control] margin_floor_weight` reaches the floor; not positive: one line, exit 2."""
     control = dataclasses.replace(task.ControlConfig(), margin_floor_weight=50.0)

@@ -38,6 +38,9 @@ This module is pure: no files, no printing.
 
 from __future__ import annotations
 
+import concurrent.futures
+import os
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -466,3 +469,28 @@ class MarginFloor:
     def weighted_total(self, gains, itae) -> float:
         """One set's (K, 3) total ITAE (K,) times its factor per group: how sets are compared."""
         return float((np.asarray(itae, float) * self.factor(np.asarray(gains)[None])[0]).sum())
+
+
+def factors(floors: Sequence[MarginFloor | None], gains, threads: int | None = None) -> np.ndarray:
+    """(len(floors), n, K) each floor's `MarginFloor.factor` of the sets `gains` (n, K, C); 1 where
+    a floor is None.
+
+    The floors (a robust tune's worlds, each its own linearisation) are evaluated on `threads`
+    threads (None: one a core, at most one a floor): their work is NumPy's batched linear
+    algebra, which runs without the interpreter's lock, so the worlds' eigenvalues are computed
+    side by side. Each floor's factor is computed alone, as `MarginFloor.factor` computes it, so
+    the result is the same to the bit whatever the threads.
+    """
+    gains = np.asarray(gains)
+    ones = np.ones((len(gains), gains.shape[1]))
+    held = [i for i, f in enumerate(floors) if f is not None]
+    out = np.stack([ones] * len(floors)) if len(floors) else np.zeros((0, *ones.shape))
+    workers = min(len(held), threads or os.cpu_count() or 1)
+    if workers <= 1:
+        for i in held:
+            out[i] = floors[i].factor(gains)
+        return out
+    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+        for i, factor in zip(held, pool.map(lambda i: floors[i].factor(gains), held), strict=True):
+            out[i] = factor
+    return out
