@@ -237,14 +237,8 @@ class _Floors:
         A run of several scenarios takes their worst (largest) factor on each of them."""
         if self.floors is None:
             return None
-        each = np.stack(
-            [
-                np.ones((len(gains), np.shape(gains)[1]))
-                if self.floors[s] is None
-                else self.floors[s].factor(gains)
-                for s in r.scenarios
-            ]
-        )
+        # A robust tune's worlds each hold their own linearisation: evaluated side by side.
+        each = margin_floor.factors([self.floors[s] for s in r.scenarios], gains)
         if len(r.scenarios) == 1:
             return each
         return np.broadcast_to(each.max(axis=0), each.shape)
