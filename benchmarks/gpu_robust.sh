@@ -13,7 +13,8 @@
 #   MJX_IMPL=warp bash benchmarks/gpu_robust.sh mjx   # the tune on MJX with Warp's kernels
 #                                           # (warp's parts unpacked: gpu_setup.sh), as
 #                                           # warp_tune; RESUME=1 continues a run that an
-#                                           # earlier call of the held machine left unfinished
+#                                           # earlier call of the held machine left unfinished;
+#                                           # WORLDS=E tunes on E worlds instead of 64
 #   bash benchmarks/gpu_robust.sh all       # c, then mjx in what is left less CERT_RESERVE
 #                                           # (ITERATIONS unset: as many as should end in
 #                                           # it), then certify
@@ -57,8 +58,13 @@ case ${SCALE:-full} in
   *) echo "SCALE must be full or tiny" >&2; exit 2 ;;
 esac
 mjx_name=mjx_tune tune_config=$config
+if [ -n "${WORLDS:-}" ]; then  # WORLDS=E: the tune's [uncertainty] draws (64 in the configs)
+  sed -e "s/^draws = 64\$/draws = $WORLDS/" "$tune_config" >"$runs/worlds.toml"
+  grep -q "^draws = $WORLDS\$" "$runs/worlds.toml" || { echo "no draws = 64 in $config" >&2; exit 2; }
+  tune_config=$runs/worlds.toml
+fi
 if [ "${MJX_IMPL:-jax}" = warp ]; then
-  sed -e 's/^mjx_impl = "jax"$/mjx_impl = "warp"/' "$config" >"$runs/warp.toml"
+  sed -e 's/^mjx_impl = "jax"$/mjx_impl = "warp"/' "$tune_config" >"$runs/warp.toml"
   grep -q '^mjx_impl = "warp"$' "$runs/warp.toml" || { echo "no mjx_impl in $config" >&2; exit 2; }
   tune_config=$runs/warp.toml mjx_name=warp_tune
 fi
