@@ -4,6 +4,7 @@ bounds and contact, and how the normative cycle measures."""
 from __future__ import annotations
 
 import dataclasses
+import pathlib
 
 import mujoco
 import numpy as np
@@ -11,6 +12,9 @@ import pytest
 
 from exojax import config as cfg
 from exojax.body import anthropometry, gait_closure, gait_file, model, trajectory
+from exojax.engines.mujoco import rollout as rollout_mujoco
+
+EXPERIMENTS = pathlib.Path(__file__).resolve().parents[1] / "experiments"
 
 SUBJECTS = (
     anthropometry.Subject(anthropometry.HEIGHT_RANGE[0], anthropometry.MASS_RANGE[0]),
@@ -137,6 +141,60 @@ def test_task_plays_the_closed_cycle_only_when_asked(closure):
     np.testing.assert_array_equal(
         closed_task.qref, trajectory.reference_table(base.gait, closure.cycle, plain.dt, 50)
     )
+
+
+def test_waist_slope_is_the_waists_path_differentiated(closure):
+    """The waist's slope at the heel strike equals the spectral derivative of its sampled path:
+    x less a stride a cycle, and z, are periodic and band-limited (`TRUNK_HARMONICS` of the
+    `SAMPLES`' Nyquist 100), so the FFT differentiates them exactly but for rounding."""
+    n = gait_closure.SAMPLES
+    x, z = closure.trunk_x, closure.trunk_z
+    stride = 2 * (x[n // 2] - x[0])  # a symmetric gait's waist repeats every half cycle
+    k = 2j * np.pi * np.fft.fftfreq(n, 1.0 / n)
+
+    def slope_at_zero(periodic):
+        return float(np.real(np.fft.ifft(k * np.fft.fft(periodic)))[0])
+
+    expected = [stride + slope_at_zero(x - stride * np.arange(n) / n), slope_at_zero(z)]
+    np.testing.assert_allclose(closure.waist_slope, expected, rtol=0, atol=1e-9)
+    assert 0.5 < closure.waist_slope[0] < 2.0  # m a cycle: forward, at a walking speed
+
+
+def test_a_loaded_body_starts_walking_and_a_hanging_one_at_rest(closure):
+    """On its feet (the harness and the closed gait) the body starts at the reference's own
+    velocities, the waist at the closed cycle's; hanging on the bars it starts at rest, as
+    before, the closed gait or not."""
+    base = cfg.override(cfg.default_config(), steps=50)
+    closed = dataclasses.replace(base, gait=dataclasses.replace(base.gait, close=True))
+    for hanging in (base, closed):
+        assert not cfg.build_task(hanging).qvel0.any()
+    loaded = dataclasses.replace(closed, exo=dataclasses.replace(closed.exo, support="harness"))
+    task = cfg.build_task(cfg.validate(loaded))
+    m = task.mj_model
+    np.testing.assert_array_equal(task.qvel0[task.adr.qvel], task.vref[0])
+    x, z = (m.jnt_dofadr[m.joint(name).id] for name in ("trunk_x", "trunk_z"))
+    np.testing.assert_allclose(
+        task.qvel0[[x, z]], closure.waist_slope / base.gait.period, rtol=1e-12
+    )
+    assert task.qvel0[m.jnt_dofadr[m.joint("trunk_pitch").id]] == 0.0
+
+
+def test_the_walking_start_walks(closure):
+    """The reason for the walking start: on the loaded model, with one fixed gain set, a body
+    started at the reference's velocities covers most of a stride in the first cycle; started at
+    rest it does not walk forward (its feet's mean x, C engine, 1 kHz, one cycle)."""
+    config = cfg.override(cfg.load(EXPERIMENTS / "loaded.toml"), steps=2000, backend="mujoco")
+    task = cfg.build_task(cfg.validate(config))
+    gains = np.array([[470.0, 130.0, 28.7], [343.0, 3850.0, 31.0], [98.2, 69.4, 1.67]])
+    stride = 2 * (closure.trunk_x[gait_closure.SAMPLES // 2] - closure.trunk_x[0])
+
+    def progress(t):
+        feet_x = rollout_mujoco.traces(t, gains)["contact_geom_x"].mean(axis=1)
+        return feet_x[-1] - feet_x[0]
+
+    assert progress(task) > 0.5 * stride
+    # Measured: 1.09 m of a 1.43 m stride walking; -0.28 m (backwards) from rest.
+    assert progress(dataclasses.replace(task, qvel0=np.zeros_like(task.qvel0))) < 0.1 * stride
 
 
 def test_close_refused_for_a_model_file(tmp_path):

@@ -278,6 +278,8 @@ class Closure:
         trunk_x: (SAMPLES,) m, the waist's forward position there (the left foot's heel
             stands at x = 0 in its first stance).
         unmet: one line per bound or constraint not met within its tolerance, empty if all are.
+        waist_slope: (2,) m per cycle, d(x, z) / d phase of the waist at phase 0 (the left
+            heel strike): divided by the period, the velocity a body walking this cycle has there.
     """
 
     cycle: trajectory.GaitCycle
@@ -289,12 +291,20 @@ class Closure:
     trunk_z: np.ndarray
     trunk_x: np.ndarray
     unmet: tuple[str, ...]
+    waist_slope: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(2))
 
 
 def _basis(phase: np.ndarray, harmonics: np.ndarray) -> np.ndarray:
     """(T, 1 + 2 H): 1, cos(2 pi k phase), sin(2 pi k phase) for k in `harmonics`."""
     arg = 2 * np.pi * phase[:, None] * harmonics[None, :]
     return np.concatenate([np.ones((len(phase), 1)), np.cos(arg), np.sin(arg)], axis=1)
+
+
+def _basis_slope(phase: np.ndarray, harmonics: np.ndarray) -> np.ndarray:
+    """(T, 1 + 2 H): `_basis`'s columns differentiated in phase."""
+    k = 2 * np.pi * harmonics[None, :]
+    arg = k * phase[:, None]
+    return np.concatenate([np.zeros((len(phase), 1)), -k * np.sin(arg), k * np.cos(arg)], axis=1)
 
 
 class _Problem:
@@ -586,7 +596,10 @@ def close_cycle(
     deg = np.degrees(np.abs(played[: problem.legs]))
     change_max = deg.max(axis=(0, 1))
     change_rms = np.sqrt((deg**2).mean(axis=1)).max(axis=0)
-    fine_z = _basis(fine, _trunk_harmonics(cycle.symmetric)) @ z
+    trunk_harmonics = _trunk_harmonics(cycle.symmetric)
+    fine_z = _basis(fine, trunk_harmonics) @ z
+    at_strike = _basis_slope(np.zeros(1), trunk_harmonics)[0]
+    waist_slope = np.array([stride + at_strike @ p, at_strike @ z])
     report = measure(corrected, leg, events)
     solved = measure(corrected, leg, events, trunk_z=fine_z)
     return Closure(
@@ -599,6 +612,7 @@ def close_cycle(
         trunk_z=trunk_z,
         trunk_x=trunk_x,
         unmet=_unmet(change_max, change_rms, report, solved, events, clearance, max_change_deg),
+        waist_slope=waist_slope,
     )
 
 

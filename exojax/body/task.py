@@ -221,14 +221,45 @@ def make_task(
             )
         cycle = closure.cycle
         gait_file.check_ranges(cycle, ranges, "the gait cycle closed on the model")
+    else:
+        closure = None
     qref = trajectory.reference_table(gait, cycle, mj_model.opt.timestep, steps)
     # The velocity of the very reference tracked (the closed cycle's where gait.close corrects
     # it: itself a table played by the same spline), at the same samples.
     vref = trajectory.velocity_table(gait, cycle, mj_model.opt.timestep, steps)
     qpos0, qvel0 = addresses.initial_state(mj_model, qref[0])
+    if closure is not None and addresses.legs_bear_weight(mj_model):
+        qvel0 = walking_start(mj_model, adr, closure, gait.period, vref[0])
     _check_clear_of_floor(mj_model, adr, qpos0)
     control = control or default_control_config()
     return Task(mj_model, adr, qref, qpos0, qvel0, control, loop, vref)
+
+
+def walking_start(
+    mj_model: mujoco.MjModel,
+    adr: addresses.Addresses,
+    closure: gait_closure.Closure,
+    period: float,
+    joint_velocity: np.ndarray,
+) -> np.ndarray:
+    """qvel at the reference's first sample for a body that walks it: the joints at the
+    reference's velocity, the waist at the closed cycle's (its slope at the left heel strike over
+    the period), the trunk's pitch at rest.
+
+    The reference starts mid-walk (phase 0 is a heel strike at walking speed), so a body on its
+    feet started at rest must first be pushed to that speed by its stance leg, against a
+    reference that already expects it there: on the loaded default subject its waist stayed
+    within 0.4 m of its start for the first two cycles and the stance hip sat at its torque
+    limit (models/README.md, "Reference gait"). Under the bars the legs hang and the body starts
+    at rest as before.
+    """
+    qvel0 = np.zeros(mj_model.nv)
+    qvel0[adr.qvel] = joint_velocity
+    for name, slope in zip(("trunk_x", "trunk_z"), closure.waist_slope, strict=True):
+        j = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if j >= 0:
+            qvel0[mj_model.jnt_dofadr[j]] = slope / period
+    return qvel0
 
 
 def _check_clear_of_floor(mj_model: mujoco.MjModel, adr: addresses.Addresses, qpos0) -> None:

@@ -312,7 +312,8 @@ def apply(task: Task, world: World, noise_seed: int = 0) -> Task:
         # `addresses` reads only torque motors (a weaker side's gear does not move the rest).
         rest = copy.copy(m)
         rest.actuator_gear[:] = task.mj_model.actuator_gear
-        qpos0, qvel0 = addresses.initial_state(rest, task.qref[0])
+        # The start's velocities are the reference's (`task.walking_start`), whatever the world.
+        qpos0, _ = addresses.initial_state(rest, task.qref[0])
     loop = task.loop
     changes = {"delay_periods": loop.delay_periods + world.delay_periods}
     if world.noise_std is not None:
