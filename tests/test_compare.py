@@ -433,7 +433,7 @@ def test_batched_tunes_equal_the_tunes_run_one_by_one(tiny, tmp_path):
             assert _without(batched, "wall_s") == _without(
                 json.loads(json.dumps(alone)), "wall_s"
             ), path.name
-            seconds = ("iteration_s", "elapsed_s")
+            seconds = ("iteration_s", "host_s", "elapsed_s")
             assert _without(json.loads((path / "history.json").read_text()), *seconds) == (
                 _without(json.loads((tmp_path / path.name / "history.json").read_text()), *seconds)
             )

@@ -13,7 +13,6 @@ once its save has finished, so a resume starts from the last that did.
 from __future__ import annotations
 
 import contextlib
-import copy
 import logging
 import pathlib
 
@@ -73,7 +72,7 @@ class Checkpoints:
                     state=ocp.args.StandardSave(state),
                     # The save completes in the background: a copy keeps the next iteration's
                     # appends out of this checkpoint.
-                    history=ocp.args.JsonSave(copy.deepcopy(history)),
+                    history=ocp.args.JsonSave(frozen(history)),
                 ),
             )
 
@@ -95,6 +94,23 @@ class Checkpoints:
         with _quiet_interrupt():
             self._manager.wait_until_finished()
         self._manager.close()
+
+
+def frozen(value):
+    """A copy of a JSON value that later appends to `value` leave as it is: its dicts and lists
+    copied, their numbers, strings and Nones shared (immutable). A history is lists of floats
+    that only grow, so this is a copy of pointers per list, where `copy.deepcopy` visited (and
+    memoised) every float, each iteration, of a history that grows with the iterations."""
+    if isinstance(value, dict):
+        return {k: frozen(v) for k, v in value.items()}
+    if isinstance(value, list):
+        if set(map(type, value)) <= _SCALARS:  # the types read in C: no Python loop per float
+            return list(value)
+        return [frozen(v) for v in value]
+    return value
+
+
+_SCALARS = {float, int, bool, str, type(None)}
 
 
 def key_data(key) -> np.ndarray:

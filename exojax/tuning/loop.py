@@ -18,11 +18,19 @@ whole is judged by the aggregate of its total ITAE, the robust objective itself.
 scenario both are the plain numbers.
 
 Each engine call's rows are (run, scenario) pairs, each holding that run's rollouts padded with
-copies of its last to the call's width. The swarm updates are jitted once per distinct (swarm
-settings, mode) and vmapped over the runs that share them; any method runs so (a group's
-`swarm.SwarmState`s, or `cmaes.CMAState`s, are stacked leaf by leaf), restarts included. All
-runs share one iteration count and one number of gain groups (K). Every iteration is
-checkpointed, all runs in one checkpoint (`exojax.tuning.state.Batch`).
+copies of its last to the call's width. The programs that read and move the swarms (the rows,
+each scenario's fitness, the update) are jitted once per distinct (swarm settings, mode) and
+vmapped over the runs that share them (`exojax.tuning.programs`), one call and one copy to the
+host per group and iteration; any method runs so (a group's `swarm.SwarmState`s, or
+`cmaes.CMAState`s, are stacked leaf by leaf), restarts included. The aggregate over scenarios
+stays NumPy's float64, over the group's runs at once (`reduce_stacked`). All runs share one
+iteration count and one number of gain groups (K). Every iteration is checkpointed, all runs in
+one checkpoint (`exojax.tuning.state.Batch`); its history keeps each iteration's seconds
+(`iteration_s`) and the part of them not spent waiting on the engine (`host_s`).
+
+Where the evaluator can launch a call without waiting for it (MJX's `score.launch`: JAX's
+dispatch is asynchronous), the host computes the margin floors' factors of the iteration's sets
+while the device rolls them out, and only then waits.
 
 A margin floor (`exojax.control.margin_floor`, one per scenario, or none) weights each rollout's
 ITAE by the floor's factor of its gains before the swarms see it, and sets are compared by their
@@ -37,7 +45,6 @@ final candidates are then also scored without it, so that a run reports its sets
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from collections.abc import Callable, Sequence
 
@@ -51,6 +58,7 @@ from exojax.core import loop as control_loop
 from exojax.engines import scenarios
 from exojax.optim import swarm
 from exojax.runs import checkpoint
+from exojax.tuning import programs
 from exojax.tuning.state import Batch, Run  # noqa: F401  (Run: the loop's input, named here)
 
 # The final candidates of a run: the swarms' final bests, the best set rolled out together, Z-N.
@@ -106,43 +114,6 @@ def _layout(runs: Sequence[Run]) -> list[tuple[int, int]]:
 def _pad(rows: list[np.ndarray], width: int) -> np.ndarray:
     """Rows (n_i, K, 3) as one (len, width, K, 3), each padded with copies of its last."""
     return np.stack([np.concatenate([r, np.repeat(r[-1:], width - len(r), axis=0)]) for r in rows])
-
-
-def _rows_of(batch: Batch, runs: Sequence[Run]) -> tuple[list[np.ndarray], list]:
-    """Every run's rollouts of this iteration (its particles, then its bests together) and the
-    bests rolled out together (the set the record may take)."""
-    gains: list = [None] * len(runs)
-    together: list = [None] * len(runs)
-    for g, (config, mode, members) in enumerate(batch.groups):
-        state, restarts = batch.states[g], config.restarts
-        columns = runs[members[0]].columns  # 4 where the filter's Tf is tuned
-        particles = jax.vmap(
-            lambda p, c, m=mode, n=restarts, w=columns: swarm.to_gains(p, m, c, n, w)
-        )(state.position, state.global_position)
-        combined = jax.vmap(
-            lambda c, f, m=mode, n=restarts, w=columns: swarm.best_set(c, m, f, n, w)
-        )(state.global_position, state.global_fitness)
-        for j, i in enumerate(members):
-            rows = jnp.concatenate([particles[j], combined[j][None]])
-            gains[i] = np.asarray(rows, float)
-            together[i] = combined[j]
-    return gains, together
-
-
-def _update_programs(groups, runs) -> list[Callable]:
-    """One jitted update per group, vmapped over its runs: (keys, states, fitness) -> (states,
-    keys), each run's key split before its update."""
-
-    def make(config, tau_bounds):
-        update = functools.partial(swarm.update, config=config, tau_bounds=tau_bounds)
-
-        def one(key, state, fitness):
-            key, key_update = jax.random.split(key)
-            return update(key_update, state, fitness), key
-
-        return jax.jit(jax.vmap(one))
-
-    return [make(config, runs[members[0]].tau_bounds) for config, _, members in groups]
 
 
 def run(
@@ -281,6 +252,67 @@ def _total(itae_per_scenario: np.ndarray, r: Run) -> float:
     return float(r.reduce(np.asarray(itae_per_scenario).sum(axis=-1)))
 
 
+@dataclasses.dataclass
+class _Group:
+    """One group of runs (`exojax.tuning.state.groups_of`) as the iterations read it: its jitted
+    programs and where its runs' rows lie in the engine call."""
+
+    members: list[int]  # the runs, in the group's stacking order
+    rows: Callable  # `programs.make_rows`
+    fitness: Callable  # `programs.make_fitness`
+    update: Callable  # `programs.make_update`
+    call_rows: np.ndarray  # (rows,) the engine call's rows of the group's runs
+    sources: np.ndarray  # (rows,) each of those rows' run, as a position in `members`
+    # Runs of one scenario count and aggregate, whose fitness is reduced as one stack:
+    # (positions in `members` (R,), the call's rows of each (R, scenarios)).
+    parts: list[tuple[np.ndarray, np.ndarray]]
+
+
+def _groups(batch: Batch, runs, layout) -> list[_Group]:
+    """The batch's groups, each with its programs built once."""
+    rows_of_run: dict = {}
+    for row, (i, _) in enumerate(layout):
+        rows_of_run.setdefault(i, []).append(row)
+    out = []
+    for config, mode, members in batch.groups:
+        first = runs[members[0]]
+        parts: dict = {}
+        for j, i in enumerate(members):
+            r = runs[i]
+            parts.setdefault((len(r.scenarios), r.aggregate, r.alpha), []).append(j)
+        call_rows = [row for i in members for row in rows_of_run[i]]
+        sources = [j for j, i in enumerate(members) for _ in rows_of_run[i]]
+        out.append(
+            _Group(
+                members=list(members),
+                rows=programs.make_rows(config, mode, first.columns),
+                fitness=programs.make_fitness(mode, config.restarts),
+                update=programs.make_update(config, first.tau_bounds),
+                call_rows=np.asarray(call_rows),
+                sources=np.asarray(sources),
+                parts=[
+                    (np.asarray(js), np.asarray([rows_of_run[members[j]] for j in js]))
+                    for js in parts.values()
+                ],
+            )
+        )
+    return out
+
+
+def reduce_stacked(values: np.ndarray, r: Run) -> np.ndarray:
+    """`values` (runs, scenarios, ...) of runs of `r`'s aggregate reduced over the scenarios,
+    each run's as `r.reduce` reduces it alone (tests/test_loop_programs.py holds them equal).
+
+    One run is reduced alone. Several are laid out scenario-major and contiguous, so that NumPy
+    sums each column in the order a run alone is summed in (down the scenario axis, element by
+    element); over one scenario every aggregate is the value itself."""
+    if len(values) == 1:
+        return r.reduce(values[0])[None]
+    if values.shape[1] == 1 or values[0, 0].size > 1:
+        return r.reduce(np.ascontiguousarray(np.moveaxis(values, 1, 0)))
+    return np.stack([r.reduce(v) for v in values])  # one value a scenario: NumPy sums pairwise
+
+
 class _Iterations:
     """The batch's iterations and its final choice, on one evaluator of one width."""
 
@@ -288,71 +320,144 @@ class _Iterations:
         self.batch, self.runs, self.layout = batch, list(runs), layout
         self.score, self.width, self.floors = score, width, floors
         self.own = own  # the score without the torque-limit floor, or None where there is none
+        self.groups = _groups(batch, self.runs, layout)
+        self.run_rows: dict = {}  # each run's rows of the engine call, in its scenarios' order
+        for row, (i, _) in enumerate(layout):
+            self.run_rows.setdefault(i, []).append(row)
+        self.group_of = {i: g for g, group in enumerate(self.groups) for i in group.members}
+        self.waited = 0.0  # seconds spent waiting on the engine since the last iteration's end
+
+    def _launch(self, gains: np.ndarray, stream, score=None) -> Callable[[], np.ndarray]:
+        """Start one engine call of `gains` (rows, width, K, C); its ITAE (rows, width, K) when
+        the returned function is called. An evaluator with `launch` returns before the engine
+        is done (MJX: JAX's dispatch is asynchronous), so the host works while it runs; any
+        other is waited on here."""
+        score = self.score if score is None else score
+        launch = getattr(score, "launch", None)
+        start = time.perf_counter()
+        if launch is None:
+            itae = score(gains, stream)
+            pending = lambda: itae  # noqa: E731
+            self.waited += time.perf_counter() - start
+        else:
+            pending = launch(gains, stream)
+
+        def result() -> np.ndarray:
+            start = time.perf_counter()
+            out = np.asarray(pending(), np.float64)
+            self.waited += time.perf_counter() - start
+            return out
+
+        return result
 
     def _scores(self, gains: list[np.ndarray], stream, score=None) -> list[np.ndarray]:
         """Each run's rows scored on its scenarios in one engine call: (scenarios, rows, K)."""
-        score = self.score if score is None else score
-        itae = score(_pad([gains[i] for i, _ in self.layout], self.width), stream)
+        itae = self._launch(_pad([gains[i] for i, _ in self.layout], self.width), stream, score)()
         rows = [len(g) for g in gains]
-        return _split_scores(np.asarray(itae, np.float64), self.runs, self.layout, rows)
+        return _split_scores(itae, self.runs, self.layout, rows)
+
+    def _rows(self) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray]:
+        """Every run's rollouts of this iteration (its particles, then its bests together), the
+        bests rolled out together (the set the record may take), and the engine call's gains:
+        each run's rows on each of its scenarios, padded with copies of its last to the width."""
+        gains: list = [None] * len(self.runs)
+        together: list = [None] * len(self.runs)
+        call = None
+        for g, group in enumerate(self.groups):
+            rows, combined = group.rows(self.batch.states[g])
+            rows, combined = np.asarray(rows, float), np.asarray(combined)
+            if call is None:
+                call = np.empty((len(self.layout), self.width, *rows.shape[2:]))
+            n = rows.shape[1]
+            call[group.call_rows, :n] = rows[group.sources]
+            call[group.call_rows, n:] = rows[group.sources, -1:]
+            for j, i in enumerate(group.members):
+                gains[i], together[i] = rows[j], combined[j]
+        return gains, together, call
+
+    def _held(self, together) -> list:
+        """Per run held by a floor, (the factor of the set rolled out together, that of the
+        record's set), each set's computed alone as a set is judged wherever it is judged;
+        None per run without a floor."""
+        batch, floors = self.batch, self.floors
+        out: list = [None] * len(self.runs)
+        for i, r in enumerate(self.runs):
+            if floors.holds(r):
+                kept = np.asarray(batch.combined_gains[i], float)[None]
+                out[i] = (
+                    floors.factors(r, together[i][None])[0, 0],
+                    floors.factors(r, kept)[0, 0],
+                )
+        return out
+
+    def _update(self, g: int, group: _Group, itae: np.ndarray, rows: int, factors) -> None:
+        """Group g's swarms updated from the iteration's ITAE (call rows, width, K) of its runs'
+        `rows` rollouts each: each scenario's fitness as the swarms read it, then over the
+        scenarios by each run's aggregate."""
+        batch, floors = self.batch, self.floors
+        fitness = None
+        for positions, call_rows in group.parts:
+            runs = [group.members[j] for j in positions]
+            scores = itae[call_rows][:, :, :rows]  # (R, scenarios, rows, K)
+            if floors.floors is not None:
+                scores = floors.fitness(scores, np.stack([factors[i] for i in runs]))
+            each = np.asarray(group.fitness(jnp.asarray(scores, jnp.float32)))
+            reduced = reduce_stacked(each, self.runs[runs[0]])
+            if fitness is None:
+                fitness = np.empty((len(group.members), *reduced.shape[1:]))
+            fitness[positions] = reduced
+        state, batch.keys[g] = group.update(
+            batch.keys[g], batch.states[g], jnp.asarray(fitness, jnp.float32)
+        )
+        batch.states[g] = state
 
     def iterate(self, checkpoints, start, stop_after, progress, origin) -> bool:
         """Iterations `start` .. K - 1; False where `stop_after` ended them first."""
         batch, runs, floors = self.batch, self.runs, self.floors
         total = runs[0].swarm.iterations
         last = total if stop_after is None else min(total, start + stop_after)
-        updates = _update_programs(batch.groups, runs)
         tick = time.perf_counter()
+        self.waited = 0.0
         for k in range(start, last):
-            gains, together = _rows_of(batch, runs)
+            gains, together, call = self._rows()
             # Iteration k reads the loop's noise of its own stream: a resume draws the same.
-            scores = self._scores(gains, control_loop.tuning_stream(k))
+            pending = self._launch(call, control_loop.tuning_stream(k))
+            # The floors' factors are the host's work while the engine runs.
             factors = [floors.factors(r, gains[i]) for i, r in enumerate(runs)]
-            for g, (config, mode, members) in enumerate(batch.groups):
-                # Each scenario's fitness as the swarms read it, then over the scenarios.
-                fitness = [
-                    runs[i].reduce(
-                        np.stack(
-                            [
-                                swarm.to_fitness(
-                                    jnp.asarray(s[:-1], jnp.float32), mode, config.restarts
-                                )
-                                for s in floors.fitness(scores[i], factors[i])
-                            ]
-                        )
-                    )
-                    for i in members
-                ]
-                state, batch.keys[g] = updates[g](
-                    batch.keys[g], batch.states[g], jnp.asarray(np.stack(fitness), jnp.float32)
-                )
-                batch.states[g] = state
+            held = self._held(together)
+            itae = pending()
+            for g, group in enumerate(self.groups):
+                self._update(g, group, itae, len(gains[group.members[0]]), factors)
             now = time.perf_counter()
             seconds, tick = now - tick, now
+            host, self.waited = seconds - self.waited, 0.0
             bests = batch.best_fitness()
+            coefficients = [_coefficients(config, k) for config, _, _ in batch.groups]
             for i, r in enumerate(runs):
-                row = scores[i][:, -1]
-                self._record(i, r, k, together[i], row, bests[i], seconds, now - origin)
+                row = itae[self.run_rows[i], len(gains[i]) - 1]  # the bests rolled out together
+                self._record(i, r, together[i], row, bests[i], held[i])
+                self._times(i, coefficients[self.group_of[i]], seconds, host, now - origin)
             if checkpoints is not None:
                 checkpoints.save(k, batch.snapshot(), batch.histories())
             if progress is not None:
                 progress(k + 1, total, seconds, bests)
         return last == total
 
-    def _record(self, i, r: Run, k, candidate, together, best, seconds, elapsed):
-        """Iteration k's history of run i. `candidate` (K, 3) is the set its swarms' bests made
+    def _record(self, i, r: Run, candidate, together, best, held):
+        """This iteration's record of run i. `candidate` (K, 3) is the set its swarms' bests made
         before the update, rolled out together with ITAE `together` (scenarios, K); `best` the
-        swarms' best fitness after it. The record keeps the set of lowest aggregated total, each
+        swarms' best fitness after it; `held` (the candidate's factor, the record's) where a
+        floor holds the run (`_held`). The record keeps the set of lowest aggregated total, each
         group's aggregated ITAE times its floor's factor where there are floors (over several
         scenarios their worst)."""
         batch = self.batch
         total = _total(together, r)
-        if not self.floors.holds(r):
+        if held is None:
             better = total < batch.combined_total[i]
-        else:  # each set's factor computed alone, as a set is judged wherever it is judged
-            new = r.reduce(together) * self.floors.factors(r, candidate[None])[0, 0]
-            kept = np.asarray(batch.combined_gains[i], float)[None]
-            record = batch.combined_itae[i] * self.floors.factors(r, kept)[0, 0]
+        else:
+            new_factor, kept_factor = held
+            new = r.reduce(together) * new_factor
+            record = batch.combined_itae[i] * kept_factor
             better = float(new.sum()) < float(record.sum())
         if better:
             batch.combined_gains[i] = np.asarray(candidate, np.float32)
@@ -362,13 +467,15 @@ class _Iterations:
         history["combined"].append(float(batch.combined_total[i]))
         for n, value in zip(batch.names[i], best, strict=True):
             history["best"][n].append(float(value))
-        if r.swarm.method in swarm.SWARM_METHODS:
-            coefficients = [float(s(k)) for s in swarm.schedules(r.swarm)]
-        else:  # CMA-ES has no such coefficients
-            coefficients = [None] * 3
+
+    def _times(self, i, coefficients, seconds, host, elapsed):
+        """This iteration's coefficients and seconds in run i's history: `host` is the part of
+        `seconds` not spent waiting on the engine."""
+        history = self.batch.history[i]
         for name, value in zip(("w", "c1", "c2"), coefficients, strict=True):
             history[name].append(value)
         history["iteration_s"].append(seconds)
+        history["host_s"].append(host)
         history["elapsed_s"].append(elapsed)
 
     def finish(self, start: int) -> list[Outcome]:
@@ -376,10 +483,15 @@ class _Iterations:
         bests, whose last update no rollout has seen together, and the best set rolled out
         together; both, and Z-N, re-scored in one call on the evaluation stream."""
         batch, runs = self.batch, self.runs
+        final: list = [None] * len(runs)
+        for g, group in enumerate(self.groups):
+            bests = np.asarray(group.rows(batch.states[g])[1], float)
+            for j, i in enumerate(group.members):
+                final[i] = bests[j]
         candidates = [
             np.stack(
                 [
-                    np.asarray(r.best_set(batch.state_of(i)), float),
+                    final[i],
                     np.asarray(batch.combined_gains[i], float),
                     np.asarray(r.zn_gains, float),
                 ]
@@ -407,3 +519,11 @@ class _Iterations:
                 )
             )
         return outcomes
+
+
+def _coefficients(config: swarm.SwarmConfig, k: int) -> tuple:
+    """Iteration k's (w, c1, c2) of a swarm setting, as history.json keeps them; Nones for
+    CMA-ES, which has no such coefficients (computed once per group, not per run)."""
+    if config.method not in swarm.SWARM_METHODS:
+        return (None,) * 3
+    return tuple(float(s(k)) for s in swarm.schedules(config))

@@ -84,7 +84,7 @@ def swarm_names(mode: str, groups: int = 3) -> tuple[str, ...]:
 
 def empty_history(names) -> dict:
     """history.json's lists before the first iteration, for swarms named `names`."""
-    keys = ("combined", "w", "c1", "c2", "iteration_s", "elapsed_s")
+    keys = ("combined", "w", "c1", "c2", "iteration_s", "host_s", "elapsed_s")
     return {"best": {n: [] for n in names}, **{k: [] for k in keys}}
 
 
@@ -183,6 +183,8 @@ class Batch:
         self.combined_itae = np.array(restored["combined"]["itae"])
         self.combined_total = np.array(restored["combined"]["total"])
         self.history = list(history["runs"])
+        for h in self.history:  # saved before host_s was kept: None for those iterations
+            h.setdefault("host_s", [None] * len(h["iteration_s"]))
         return last + 1
 
     def best_fitness(self) -> list[np.ndarray]:
@@ -190,9 +192,11 @@ class Batch:
         back once per group of runs."""
         out: list = [None] * len(self.runs)
         for g, (config, _, members) in enumerate(self.groups):
-            values = np.asarray(self.states[g].global_fitness)
+            values = np.asarray(self.states[g].global_fitness)  # (runs, restarts G)
+            # `swarm.best_fitness_per_group` on every run at once: a min, exact in any layout.
+            best = values.reshape(len(members), config.restarts, -1).min(axis=1)
             for j, i in enumerate(members):
-                out[i] = np.asarray(swarm.best_fitness_per_group(values[j], config.restarts))
+                out[i] = best[j]
         return out
 
     def state_of(self, run: int):

@@ -109,8 +109,8 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
         mjx_model = mjx.put_model(task.mj_model)
         data0 = mjx.make_data(mjx_model)
     else:
-        if batch is None:
-            raise ValueError("the warp implementation needs the batch size")
+        if batch is None or batch < 1:
+            raise ValueError(f"the warp implementation needs the batch size, got {batch}")
         import warp  # noqa: PLC0415  (optional: only this implementation needs it)
 
         # Else its start and every kernel module it compiles or loads are lines on stdout.
@@ -122,6 +122,23 @@ def put(task: Task, impl: str = "jax", batch: int | None = None) -> Device:
             mj_model, impl="warp", naconmax=contacts * batch, njmax=constraint_rows(mj_model)
         )
     return device_of(task, mjx_model, data0)
+
+
+def check_warp_worlds(sized: int, worlds: int) -> None:
+    """Refuse a warp call of `worlds` simulations on buffers `put` sized for `sized`.
+
+    MuJoCo Warp's contact buffer (`naconmax`, contacts per world x the batch `put` was given) is
+    one for all the simulations of a call, and contacts beyond it are dropped with a warning, not
+    an error: a larger call would run on, wrongly. It is refused before it runs.
+
+    Raises:
+        ValueError: `worlds` above `sized`.
+    """
+    if worlds > sized:
+        raise ValueError(
+            f"a call of {worlds} simulations exceeds the {sized} the warp implementation's "
+            "contact buffer was sized for: make the evaluator for that batch"
+        )
 
 
 def device_of(task: Task, mjx_model, data0) -> Device:

@@ -425,6 +425,15 @@ def split_program(program, stacked: Stacked, mesh, split_axis: int, inner: bool)
     return jax.jit(split), device
 
 
+def buffer_worlds(scenarios: int, batch: int, devices: int) -> int:
+    """The simulations a call of `scenarios` x up to `batch` particles can run, padding included,
+    whichever axis `sharding.plan` splits over `devices`: what warp's buffers are sized for."""
+    return max(
+        sharding.padded(scenarios, devices) * batch,
+        scenarios * sharding.padded(batch, devices),
+    )
+
+
 def make_evaluator(
     scenarios, impl: str = "jax", batch: int | None = None, devices=None, **rollout_options
 ):
@@ -435,6 +444,8 @@ def make_evaluator(
     ITAE (S, P, K), max error (S, P, 6), samples at a limit (S, P). `score.timed(gains,
     stream=None)` gives (that answer, {"compile_s", "run_s"}): the call compiled ahead of time,
     then run, each timed (host arrays out, so the run's time includes the device's work).
+    `score.launch(gains, stream=None)` dispatches the call and returns at once a function that
+    waits for it and gives the answer: the host works while the device runs.
 
     Args:
         scenarios: `exojax.engines.batch.Scenarios`.
@@ -453,9 +464,7 @@ def make_evaluator(
     count = mesh.size if mesh is not None else 1
     n = len(scenarios)
     inner = scenario_inner(impl)
-    worlds = None
-    if batch is not None:  # every split the plan can choose fits the buffers
-        worlds = max(sharding.padded(n, count) * batch, n * sharding.padded(batch, count))
+    worlds = None if batch is None else buffer_worlds(n, batch, count)
     base = put(scenarios, impl, worlds)
     program = make_program(scenarios.tasks[0], base.axes, impl, **rollout_options)
     compiled: dict = {}
@@ -479,6 +488,12 @@ def make_evaluator(
             device = device._replace(noise=noise)
         return fn, device
 
+    def _check_worlds(gains):
+        """Warp: the call's simulations (padding included) within what its buffers hold; any
+        split of up to `batch` particles a scenario is (`worlds`' two plans)."""
+        if impl == "warp":
+            rollout_mjx.check_warp_worlds(worlds, gains.shape[0] * gains.shape[1])
+
     def call(gains, stream):
         """(jitted program, device arrays, gains placed on the devices) for one call; the
         gains in the program's layout (scenario innermost for warp), padded where split."""
@@ -489,10 +504,12 @@ def make_evaluator(
         if inner:
             gains = gains.swapaxes(0, 1)  # (P, S, K, 3)
         if mesh is None:
+            _check_worlds(gains)
             fn, device = placed(n, None, stream)
             return fn, device, jnp.asarray(gains)
         split_axis, length = sharding.plan(gains.shape[:2], count)
         gains = sharding.pad(gains, split_axis, length)
+        _check_worlds(gains)
         scenario_axis = 1 if inner else 0
         scenario_count = length if split_axis == scenario_axis else n
         fn, device = placed(scenario_count, split_axis, stream)
@@ -507,9 +524,15 @@ def make_evaluator(
 
         return jax.tree.map(one, out)
 
-    def score(gains, stream=None):
+    def launch(gains, stream=None):
+        """The call dispatched, not waited on (JAX runs it asynchronously); the function it
+        returns waits and gives `score`'s answer, so the host may work meanwhile."""
         fn, device, placed_gains = call(gains, stream)
-        return answer(fn(device, placed_gains), np.shape(gains)[1])
+        out, p = fn(device, placed_gains), np.shape(gains)[1]
+        return lambda: answer(out, p)
+
+    def score(gains, stream=None):
+        return launch(gains, stream)()
 
     def timed(gains, stream=None):
         fn, device, placed_gains = call(gains, stream)
@@ -528,4 +551,5 @@ def make_evaluator(
 
     score.collectives = collectives
     score.timed = timed
+    score.launch = launch
     return score
