@@ -1,6 +1,7 @@
 """What the batched tuning loop costs on the host, with an engine that costs nothing.
 
-    python benchmarks/loop_host_cost.py [--iterations N] [--case cohort|robust] [--out FILE]
+    python benchmarks/loop_host_cost.py [--iterations N] [--case cohort|robust] [--floor]
+        [--no-checkpoints] [--out FILE]
 
 `exojax.tuning.loop.run` is run with its evaluator replaced by a stub of zero engine time (a
 cheap deterministic function of the gains, of the engine's shape), so every second an iteration
@@ -12,6 +13,9 @@ share under 10 % of the device's, some 0.3 s against a 256 x 30 cohort's 2.9 s o
 each without checkpoints and with them (orbax, every iteration). Per case it prints the median
 of iterations 2..N of the wall between successive progress calls (a whole iteration, the
 checkpoint's save included), the stub's share of it, and the run's total, as one JSON object.
+With --floor every scenario also holds experiments/hardware.toml's margin floor (6 dB, 30 deg),
+whose factors are host work: on MJX they are computed while the device runs (`score.launch`),
+here (an engine of no time) they are all there is.
 benchmarks/loop_cost.py measures the physics inside the loop; this measures everything else.
 """
 
@@ -70,7 +74,15 @@ def cases(iterations: int) -> dict:
     return {"cohort": ([task], cohort), "robust": ([task] * WIDTH, robust)}
 
 
-def measure(tasks, runs, with_checkpoints: bool) -> dict:
+def hardware_floor():
+    """experiments/hardware.toml's margin floor, on its own task."""
+    from exojax.control import margin_floor  # noqa: PLC0415
+
+    config = cfg.load("experiments/hardware.toml")
+    return margin_floor.MarginFloor.of_task(cfg.build_task(config), config.gait.period, config.zn)
+
+
+def measure(tasks, runs, with_checkpoints: bool, floor=None) -> dict:
     calls: list = []
     stamps: list = []
     original = scenarios.make_evaluator
@@ -81,7 +93,11 @@ def measure(tasks, runs, with_checkpoints: bool) -> dict:
             start = time.perf_counter()
             try:
                 outcomes = tuning_loop.run(
-                    tasks, runs, saved, progress=lambda *_: stamps.append(time.perf_counter())
+                    tasks,
+                    runs,
+                    saved,
+                    progress=lambda *_: stamps.append(time.perf_counter()),
+                    floors=None if floor is None else [floor] * len(tasks),
                 )
             finally:
                 if saved is not None:
@@ -108,15 +124,18 @@ def main(argv=None) -> None:
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--case", choices=("cohort", "robust"), action="append")
     parser.add_argument("--no-checkpoints", action="store_true", help="skip the checkpointed rows")
+    parser.add_argument("--floor", action="store_true", help="hardware.toml's margin floor on")
     parser.add_argument("--out", type=pathlib.Path)
     args = parser.parse_args(argv)
     built = cases(args.iterations)
-    result = {"iterations": args.iterations}
+    floor = hardware_floor() if args.floor else None
+    result = {"iterations": args.iterations, "floor": args.floor}
     for name in args.case or sorted(built):
         tasks, runs = built[name]
         for with_checkpoints in (False,) if args.no_checkpoints else (False, True):
-            row = f"{name}{'_checkpoints' if with_checkpoints else ''}"
-            result[row] = measure(tasks, runs, with_checkpoints)
+            row = f"{name}{'_floor' if args.floor else ''}"
+            row += "_checkpoints" if with_checkpoints else ""
+            result[row] = measure(tasks, runs, with_checkpoints, floor)
             print(row, json.dumps(result[row]), flush=True)
     text = json.dumps(result, indent=2)
     print(text)

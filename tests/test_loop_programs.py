@@ -62,6 +62,16 @@ def test_rows_program_equals_each_runs_own(mode, restarts):
 
 
 @pytest.mark.parametrize(("mode", "restarts"), LAYOUTS)
+def test_best_fitness_equals_each_runs_own(mode, restarts):
+    """`Batch.best_fitness`, read once per group, is each run's `swarm.best_fitness_per_group`."""
+    batch = _moved_batch(mode, restarts)
+    values = batch.states[0].global_fitness
+    for j, got in enumerate(batch.best_fitness()):
+        np.testing.assert_array_equal(got, swarm.best_fitness_per_group(values[j], restarts))
+    assert len(set(np.concatenate(batch.best_fitness()).tolist())) > 1
+
+
+@pytest.mark.parametrize(("mode", "restarts"), LAYOUTS)
 def test_fitness_program_equals_each_runs_own(mode, restarts):
     """Over runs x scenarios of random float32 ITAE (some diverged), the fitness program is
     `swarm.to_fitness` of each run's each scenario, the last row dropped, bit for bit."""
@@ -194,3 +204,18 @@ def test_warp_buffers_hold_every_split_of_the_batch(devices):
                     padded[axis] = length
                     assert padded[0] * padded[1] <= sized
     assert scenarios_count * (batch + 1) > scenarios_mjx.buffer_worlds(scenarios_count, batch, 1)
+
+
+@pytest.mark.parametrize("one_call", [True, False])
+def test_mjx_launch_gives_the_scores_call(one_call):
+    """MJX's `score.launch(gains, stream)()`, the call dispatched and then waited on, is the
+    plain call's answer to the bit, for the one-call evaluator and the reference alike."""
+    from exojax.core import loop as control_loop  # noqa: PLC0415
+
+    task = cfg.build_task(cfg.override(cfg.default_config(), steps=20, backend="mjx"))
+    batch = scenarios.stack([task, task])
+    score = scenarios.make_evaluator(batch, "mjx", one_call=one_call, devices=jax.devices()[:1])
+    gains = ZN[None, None] * np.random.default_rng(5).uniform(0.5, 2.0, (2, 3, 3, 3))
+    stream = control_loop.tuning_stream(1)
+    pending = score.launch(gains, stream)
+    np.testing.assert_array_equal(pending(), score(gains, stream))

@@ -326,6 +326,7 @@ class _Iterations:
             self.run_rows.setdefault(i, []).append(row)
         self.group_of = {i: g for g, group in enumerate(self.groups) for i in group.members}
         self.waited = 0.0  # seconds spent waiting on the engine since the last iteration's end
+        self.alone: dict = {}  # run -> {a set's bytes: its floors' factor}: `_alone`
 
     def _launch(self, gains: np.ndarray, stream, score=None) -> Callable[[], np.ndarray]:
         """Start one engine call of `gains` (rows, width, K, C); its ITAE (rows, width, K) when
@@ -377,18 +378,25 @@ class _Iterations:
 
     def _held(self, together) -> list:
         """Per run held by a floor, (the factor of the set rolled out together, that of the
-        record's set), each set's computed alone as a set is judged wherever it is judged;
-        None per run without a floor."""
-        batch, floors = self.batch, self.floors
+        record's set); None per run without a floor."""
         out: list = [None] * len(self.runs)
         for i, r in enumerate(self.runs):
-            if floors.holds(r):
-                kept = np.asarray(batch.combined_gains[i], float)[None]
-                out[i] = (
-                    floors.factors(r, together[i][None])[0, 0],
-                    floors.factors(r, kept)[0, 0],
-                )
+            if self.floors.holds(r):
+                out[i] = (self._alone(i, together[i]), self._alone(i, self.batch.combined_gains[i]))
         return out
+
+    def _alone(self, i: int, gains) -> np.ndarray:
+        """Run i's floors' factor (K,) of one set (K, C), computed alone, as a set is judged
+        wherever it is judged. The swarms' bests and the record change only now and then, so the
+        last sets' factors are kept (the factor is a function of the set alone)."""
+        gains = np.asarray(gains, float)
+        cache = self.alone.setdefault(i, {})
+        key = gains.tobytes()
+        if key not in cache:
+            if len(cache) >= 4:  # the two sets of this iteration and the last
+                cache.clear()
+            cache[key] = self.floors.factors(self.runs[i], gains[None])[0, 0]
+        return cache[key]
 
     def _update(self, g: int, group: _Group, itae: np.ndarray, rows: int, factors) -> None:
         """Group g's swarms updated from the iteration's ITAE (call rows, width, K) of its runs'
