@@ -1,7 +1,7 @@
 """What the batched tuning loop costs on the host, with an engine that costs nothing.
 
     python benchmarks/loop_host_cost.py [--iterations N] [--case cohort|robust] [--floor]
-        [--no-checkpoints] [--out FILE]
+        [--no-checkpoints] [--engine-s S] [--out FILE]
 
 `exojax.tuning.loop.run` is run with its evaluator replaced by a stub of zero engine time (a
 cheap deterministic function of the gains, of the engine's shape), so every second an iteration
@@ -16,7 +16,10 @@ checkpoint's save included), the stub's share of it, and the run's total, as one
 With --floor every scenario also holds experiments/hardware.toml's margin floor (6 dB, 30 deg),
 whose factors are host work: on MJX they are computed while the device runs (`score.launch`),
 here (an engine of no time) they are all there is.
-benchmarks/loop_cost.py measures the physics inside the loop; this measures everything else.
+--engine-s makes the stub sleep S s a call (the GIL released, as while a device runs), so that a
+checkpoint's background write finishes within it as it would beside a real engine; the host's
+time is then each iteration's less the stub's. benchmarks/loop_cost.py measures the physics
+inside the loop; this measures everything else.
 """
 
 from __future__ import annotations
@@ -40,10 +43,10 @@ ZN = np.array([[110.5, 278.0, 11.0], [83.1, 350.5, 4.93], [30.2, 285.3, 0.80]])
 WIDTH = 256  # runs of the cohort, scenarios of the robust run
 
 
-def stub_evaluator(calls: list):
-    """A `scenarios.make_evaluator` of zero engine time: ITAE (S, P, K) a smooth bowl around Z-N,
-    shifted per scenario row, +inf for a set outside it (so the swarms see failures too). Each
-    call's seconds go to `calls`."""
+def stub_evaluator(calls: list, engine_s: float = 0.0):
+    """A `scenarios.make_evaluator` of `engine_s` engine time (a sleep): ITAE (S, P, K) a smooth
+    bowl around Z-N, shifted per scenario row, +inf for a set outside it (so the swarms see
+    failures too). Each call's seconds go to `calls`."""
 
     def make(call, backend, impl="jax", batch=None, one_call=True, devices=None):
         shift = 1.0 + 0.01 * np.arange(len(call))[:, None, None]
@@ -54,6 +57,7 @@ def stub_evaluator(calls: list):
             log = np.log(np.abs(gains[..., :3]) + 1e-9) - np.log(ZN)
             itae = shift * (0.1 + (log**2).sum(axis=-1))
             itae = np.where(itae < 5.0, itae, np.inf)
+            time.sleep(engine_s)
             calls.append(time.perf_counter() - start)
             return itae
 
@@ -82,11 +86,11 @@ def hardware_floor():
     return margin_floor.MarginFloor.of_task(cfg.build_task(config), config.gait.period, config.zn)
 
 
-def measure(tasks, runs, with_checkpoints: bool, floor=None) -> dict:
+def measure(tasks, runs, with_checkpoints: bool, floor=None, engine_s: float = 0.0) -> dict:
     calls: list = []
     stamps: list = []
     original = scenarios.make_evaluator
-    scenarios.make_evaluator = stub_evaluator(calls)
+    scenarios.make_evaluator = stub_evaluator(calls, engine_s)
     try:
         with tempfile.TemporaryDirectory() as directory:
             saved = checkpoint.Checkpoints(pathlib.Path(directory)) if with_checkpoints else None
@@ -111,6 +115,8 @@ def measure(tasks, runs, with_checkpoints: bool, floor=None) -> dict:
     out = {
         "iteration_s_median": statistics.median(walls[1:]),
         "stub_s_median": statistics.median(engine[1:]),
+        "host_s_median": statistics.median(walls[1:] - engine[1:]),
+        "host_s_last": float(walls[-1] - engine[-1]),
         "first_iteration_s": float(walls[0]),
         "total_s": total,
     }
@@ -125,17 +131,18 @@ def main(argv=None) -> None:
     parser.add_argument("--case", choices=("cohort", "robust"), action="append")
     parser.add_argument("--no-checkpoints", action="store_true", help="skip the checkpointed rows")
     parser.add_argument("--floor", action="store_true", help="hardware.toml's margin floor on")
+    parser.add_argument("--engine-s", type=float, default=0.0, help="the stub's seconds a call")
     parser.add_argument("--out", type=pathlib.Path)
     args = parser.parse_args(argv)
     built = cases(args.iterations)
     floor = hardware_floor() if args.floor else None
-    result = {"iterations": args.iterations, "floor": args.floor}
+    result = {"iterations": args.iterations, "floor": args.floor, "engine_s": args.engine_s}
     for name in args.case or sorted(built):
         tasks, runs = built[name]
         for with_checkpoints in (False,) if args.no_checkpoints else (False, True):
             row = f"{name}{'_floor' if args.floor else ''}"
             row += "_checkpoints" if with_checkpoints else ""
-            result[row] = measure(tasks, runs, with_checkpoints, floor)
+            result[row] = measure(tasks, runs, with_checkpoints, floor, args.engine_s)
             print(row, json.dumps(result[row]), flush=True)
     text = json.dumps(result, indent=2)
     print(text)

@@ -219,3 +219,34 @@ def test_mjx_launch_gives_the_scores_call(one_call):
     stream = control_loop.tuning_stream(1)
     pending = score.launch(gains, stream)
     np.testing.assert_array_equal(pending(), score(gains, stream))
+
+
+class _Floor:
+    """A margin floor's stand-in: a factor that is a function of each set alone."""
+
+    def __init__(self, scale: float):
+        self.scale = scale
+
+    def factor(self, gains):
+        gains = np.asarray(gains, float)
+        return 1.0 + np.mod(self.scale * gains.sum(axis=-1), 1.0)  # (n, K)
+
+
+def test_floors_of_many_runs_at_once_equal_each_runs_own():
+    """`_Floors.factors_of_runs` (every floor's call a task of a pool) gives each run what
+    `_Floors.factors` gives it alone: one scenario, several with their worst, a scenario twice,
+    one with no floor."""
+    floors = tuning_loop._Floors([_Floor(0.3), _Floor(0.7), None, _Floor(1.1)], "mjx")
+    config = _swarm_config(1)
+    runs = [
+        tuning_loop.Run((0,), config, 0, ZN),
+        tuning_loop.Run((1, 3, 1), config, 1, ZN, aggregate="max"),
+        tuning_loop.Run((2,), config, 2, ZN),
+        tuning_loop.Run((3,), config, 3, ZN),
+    ]
+    gains = [np.random.default_rng(i).uniform(0, 50, (5, 3, 3)) for i in range(len(runs))]
+    got = floors.factors_of_runs(runs, gains)
+    for r, g, factors in zip(runs, gains, got, strict=True):
+        np.testing.assert_array_equal(factors, floors.factors(r, g))
+    np.testing.assert_array_equal(got[2], np.ones((1, 5, 3)))
+    assert np.all(got[1] == np.maximum(_Floor(0.7).factor(gains[1]), _Floor(1.1).factor(gains[1])))

@@ -44,7 +44,9 @@ final candidates are then also scored without it, so that a run reports its sets
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
+import os
 import time
 from collections.abc import Callable, Sequence
 
@@ -208,11 +210,36 @@ class _Floors:
         A run of several scenarios takes their worst (largest) factor on each of them."""
         if self.floors is None:
             return None
+        return self._worst(r, gains, {s: self.floors[s].factor(gains) for s in self._floored(r)})
+
+    def factors_of_runs(self, runs: Sequence[Run], gains: Sequence) -> list:
+        """`factors` of every run's sets `gains[i]`, each floor's call one task of a pool of
+        threads (NumPy's eigenvalues, most of a factor's time, run outside the GIL): a cohort's
+        or a robust run's 256 floors a call each, where one thread took them in turn."""
+        if self.floors is None:
+            return [None] * len(runs)
+        jobs = [(i, s) for i, r in enumerate(runs) for s in self._floored(r)]
+        workers = min(len(jobs), len(os.sched_getaffinity(0)))
+        if workers > 1:
+            with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+                done = list(pool.map(lambda job: self.floors[job[1]].factor(gains[job[0]]), jobs))
+        else:
+            done = [self.floors[s].factor(gains[i]) for i, s in jobs]
+        found: list = [{} for _ in runs]
+        for (i, s), factor in zip(jobs, done, strict=True):
+            found[i][s] = factor
+        return [self._worst(r, gains[i], found[i]) for i, r in enumerate(runs)]
+
+    def _floored(self, r: Run) -> list[int]:
+        """Run `r`'s scenarios that have a floor, each once."""
+        return [s for s in dict.fromkeys(r.scenarios) if self.floors[s] is not None]
+
+    @staticmethod
+    def _worst(r: Run, gains, found: dict) -> np.ndarray:
+        """`factors`' answer from each floored scenario's factor `found` (1 on the others)."""
         each = np.stack(
             [
-                np.ones((len(gains), np.shape(gains)[1]))
-                if self.floors[s] is None
-                else self.floors[s].factor(gains)
+                found[s] if s in found else np.ones((len(gains), np.shape(gains)[1]))
                 for s in r.scenarios
             ]
         )
@@ -431,7 +458,7 @@ class _Iterations:
             # Iteration k reads the loop's noise of its own stream: a resume draws the same.
             pending = self._launch(call, control_loop.tuning_stream(k))
             # The floors' factors are the host's work while the engine runs.
-            factors = [floors.factors(r, gains[i]) for i, r in enumerate(runs)]
+            factors = floors.factors_of_runs(runs, gains)
             held = self._held(together)
             itae = pending()
             for g, group in enumerate(self.groups):
