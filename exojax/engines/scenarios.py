@@ -156,7 +156,8 @@ def make_evaluator(
             return score.launch(_check_gains(scenarios, gains), stream)
 
         checked.collectives = score.collectives
-        checked.launch = launch
+        if hasattr(score, "launch"):  # an evaluator wrapped without it is waited on
+            checked.launch = launch
         return checked
     return _make_each_mjx(scenarios, impl, batch)
 

@@ -219,7 +219,7 @@ class _Floors:
         if self.floors is None:
             return [None] * len(runs)
         jobs = [(i, s) for i, r in enumerate(runs) for s in self._floored(r)]
-        workers = min(len(jobs), len(os.sched_getaffinity(0)))
+        workers = min(len(jobs), _cores())
         if workers > 1:
             with concurrent.futures.ThreadPoolExecutor(workers) as pool:
                 done = list(pool.map(lambda job: self.floors[job[1]].factor(gains[job[0]]), jobs))
@@ -258,6 +258,13 @@ class _Floors:
             return itae
         dtype = self.fitness_dtype
         return (itae.astype(dtype) * factors.astype(dtype)).astype(np.float64)
+
+
+def _cores() -> int:
+    """The cores this process may run on (all of the machine's where the OS cannot say)."""
+    if hasattr(os, "sched_getaffinity"):  # Linux: a container's or taskset's share
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def _all_or_none(floors, r: Run) -> bool:
