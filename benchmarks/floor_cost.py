@@ -40,7 +40,7 @@ def mean_s(call, repeats):
 if not args.worlds:
     print(f"{mean_s(lambda: f.factor(sets), args.repeats) * 1e3:.0f} ms for 31 sets")
 else:
-    floors = [f] * args.worlds
+    jobs = [(f, sets)] * args.worlds
     for threads in (1, args.threads):
-        s = mean_s(lambda n=threads: margin_floor.factors(floors, sets, n), args.repeats)
+        s = mean_s(lambda n=threads: margin_floor.factors(jobs, n), args.repeats)
         print(f"{s * 1e3:.0f} ms for 31 sets x {args.worlds} floors on {threads} threads")

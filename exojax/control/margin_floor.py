@@ -471,26 +471,25 @@ class MarginFloor:
         return float((np.asarray(itae, float) * self.factor(np.asarray(gains)[None])[0]).sum())
 
 
-def factors(floors: Sequence[MarginFloor | None], gains, threads: int | None = None) -> np.ndarray:
-    """(len(floors), n, K) each floor's `MarginFloor.factor` of the sets `gains` (n, K, C); 1 where
-    a floor is None.
+def factors(jobs: Sequence[tuple[MarginFloor, np.ndarray]], threads: int | None = None) -> list:
+    """Each job's `floor.factor(gains)`, (n, K) for gain sets (n, K, C), in the jobs' order.
 
-    The floors (a robust tune's worlds, each its own linearisation) are evaluated on `threads`
-    threads (None: one a core, at most one a floor): their work is NumPy's batched linear
-    algebra, which runs without the interpreter's lock, so the worlds' eigenvalues are computed
-    side by side. Each floor's factor is computed alone, as `MarginFloor.factor` computes it, so
-    the result is the same to the bit whatever the threads.
+    The jobs (a robust tune's worlds, a cohort's patients: each floor its own linearisation) run
+    on `threads` threads (None: one a core this process may use, at most one a job): a factor's
+    time is NumPy's batched linear algebra, which runs without the interpreter's lock, so the
+    floors' eigenvalues are computed side by side. Each factor is computed alone, as
+    `MarginFloor.factor` computes it, so the results are the same to the bit whatever the
+    threads.
     """
-    gains = np.asarray(gains)
-    ones = np.ones((len(gains), gains.shape[1]))
-    held = [i for i, f in enumerate(floors) if f is not None]
-    out = np.stack([ones] * len(floors)) if len(floors) else np.zeros((0, *ones.shape))
-    workers = min(len(held), threads or os.cpu_count() or 1)
+    workers = min(len(jobs), threads or _cores())
     if workers <= 1:
-        for i in held:
-            out[i] = floors[i].factor(gains)
-        return out
+        return [floor.factor(gains) for floor, gains in jobs]
     with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-        for i, factor in zip(held, pool.map(lambda i: floors[i].factor(gains), held), strict=True):
-            out[i] = factor
-    return out
+        return list(pool.map(lambda job: job[0].factor(job[1]), jobs))
+
+
+def _cores() -> int:
+    """The cores this process may run on (all of the machine's where the OS cannot say)."""
+    if hasattr(os, "sched_getaffinity"):  # Linux: a container's or taskset's share
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
