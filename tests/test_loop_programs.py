@@ -17,6 +17,7 @@ from exojax.engines.mjx import scenarios as scenarios_mjx
 from exojax.engines.mjx import sharding
 from exojax.optim import swarm
 from exojax.runs import checkpoint
+from exojax.tuning import floors as tuning_floors
 from exojax.tuning import loop as tuning_loop
 from exojax.tuning import programs, state
 
@@ -233,10 +234,10 @@ class _Floor:
 
 
 def test_floors_of_many_runs_at_once_equal_each_runs_own():
-    """`_Floors.factors_of_runs` (every floor's call a task of a pool) gives each run what
-    `_Floors.factors` gives it alone: one scenario, several with their worst, a scenario twice,
+    """`Floors.factors_of_runs` (every floor's call a task of a pool) gives each run what
+    `Floors.factors` gives it alone: one scenario, several with their worst, a scenario twice,
     one with no floor."""
-    floors = tuning_loop._Floors([_Floor(0.3), _Floor(0.7), None, _Floor(1.1)], "mjx")
+    floors = tuning_floors.Floors([_Floor(0.3), _Floor(0.7), None, _Floor(1.1)], "mjx")
     config = _swarm_config(1)
     runs = [
         tuning_loop.Run((0,), config, 0, ZN),

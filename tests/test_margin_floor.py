@@ -265,6 +265,7 @@ def test_the_mjx_iteration_hands_its_swarms_the_weighted_fitness(tmp_path):
     from exojax.core import loop as control_loop  # noqa: PLC0415
     from exojax.engines import scenarios  # noqa: PLC0415
     from exojax.optim import swarm  # noqa: PLC0415
+    from exojax.tuning import floors as tuning_floors  # noqa: PLC0415
     from exojax.tuning import loop as tuning_loop  # noqa: PLC0415
 
     path = tmp_path / "c.toml"
@@ -280,7 +281,7 @@ def test_the_mjx_iteration_hands_its_swarms_the_weighted_fitness(tmp_path):
     batch, first = tuning_loop.Batch([run]), tuning_loop.Batch([run]).state_of(0)
     width = max(run.rollouts, tuning_loop.CANDIDATES)
     score = scenarios.make_evaluator(scenarios.stack([task]), "mjx", "jax", width, one_call=False)
-    floors = tuning_loop._Floors([floor], "mjx")
+    floors = tuning_floors.Floors([floor], "mjx")
     iterations = tuning_loop._Iterations(batch, [run], [(0, 0)], score, width, floors)
     assert not iterations.iterate(None, 0, 1, None, 0.0)  # one of two iterations
     rolled = np.asarray(swarm.to_gains(first.position, mode, first.global_position), float)

@@ -213,9 +213,9 @@ def test_a_robust_tune_held_to_a_margin_floor_takes_its_worlds_worst_and_resumes
 
 
 def test_a_floor_over_worlds_is_their_worst_factor():
-    """`_Floors.factors` of a run over several scenarios: each group's largest factor over them,
+    """`Floors.factors` of a run over several scenarios: each group's largest factor over them,
     the same on each; a run of one scenario keeps its own."""
-    from exojax.tuning.loop import _Floors  # noqa: PLC0415  (the loop's own helper)
+    from exojax.tuning.floors import Floors  # noqa: PLC0415
     from exojax.tuning.state import Run  # noqa: PLC0415
 
     class Fixed:
@@ -225,7 +225,7 @@ def test_a_floor_over_worlds_is_their_worst_factor():
         def factor(self, gains):
             return np.broadcast_to(self.table, (len(gains), 3))
 
-    floors = _Floors([Fixed([1.0, 2.0, 1.0]), Fixed([3.0, 1.0, 1.5])], "mujoco")
+    floors = Floors([Fixed([1.0, 2.0, 1.0]), Fixed([3.0, 1.0, 1.5])], "mujoco")
     swarm_config = config.default_config().swarm
     zn = np.ones((3, 3))
     both = Run((0, 1), swarm_config, 0, zn, "per_joint", "mean", 0.1)
