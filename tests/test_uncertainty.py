@@ -134,6 +134,7 @@ def test_a_world_really_changes_the_model_and_leaves_the_nominal_alone(cycle_tas
         ("[uncertainty]\nweak_side = 1.2\n", "uncertainty.weak_side"),
         ("[uncertainty]\ndraws = -1\n", "uncertainty.draws"),
         ("[uncertainty]\naggregate = 'median'\n", "uncertainty.aggregate"),
+        ("[uncertainty]\nfloor_over = 'worst'\n", "uncertainty.floor_over"),
         ("[uncertainty]\ndelay_periods = [0, 99]\n", "uncertainty.delay_periods"),
         ("[certify]\nmax_saturation = 1.5\n", "certify.max_saturation"),
     ],
@@ -213,8 +214,9 @@ def test_a_robust_tune_held_to_a_margin_floor_takes_its_worlds_worst_and_resumes
 
 
 def test_a_floor_over_worlds_is_their_worst_factor():
-    """`Floors.factors` of a run over several scenarios: each group's largest factor over them,
-    the same on each; a run of one scenario keeps its own."""
+    """`Floors.factors` of a run over several scenarios: each group's largest factor over them
+    (or, by `floor_over`, their mean or CVaR), the same on each; a run of one scenario keeps its
+    own."""
     from exojax.tuning.floors import Floors  # noqa: PLC0415
     from exojax.tuning.state import Run  # noqa: PLC0415
 
@@ -234,6 +236,16 @@ def test_a_floor_over_worlds_is_their_worst_factor():
     np.testing.assert_array_equal(floors.factors(both, gains)[0], [[3.0, 2.0, 1.5]] * 2)
     np.testing.assert_array_equal(floors.factors(both, gains)[1], [[3.0, 2.0, 1.5]] * 2)
     np.testing.assert_array_equal(floors.factors(one, gains)[0], [[3.0, 1.0, 1.5]] * 2)
+    # floor_over: the factors' mean, or their CVaR (alpha 0.5 of two worlds: the worse one), the
+    # same on each world; one scenario keeps its own whatever it says.
+    mean = dataclasses.replace(both, floor_over="mean")
+    np.testing.assert_array_equal(floors.factors(mean, gains)[1], [[2.0, 1.5, 1.25]] * 2)
+    cvar = dataclasses.replace(both, floor_over="cvar", alpha=0.5)
+    np.testing.assert_array_equal(floors.factors(cvar, gains)[0], [[3.0, 2.0, 1.5]] * 2)
+    wide = dataclasses.replace(both, floor_over="cvar", alpha=1.0)
+    np.testing.assert_array_equal(floors.factors(wide, gains)[0], [[2.0, 1.5, 1.25]] * 2)
+    alone = dataclasses.replace(one, floor_over="mean")
+    np.testing.assert_array_equal(floors.factors(alone, gains)[0], [[3.0, 1.0, 1.5]] * 2)
 
 
 def test_clopper_pearson_known_answers():

@@ -77,6 +77,10 @@ class UncertaintyConfig:
     draws: int = 0  # worlds per gain set in a tune; 0: the exact model alone (today's run)
     aggregate: str = "mean"  # over the worlds: "mean", "max" or "cvar" (exojax.core.risk)
     alpha: float = 0.1  # CVaR's tail fraction
+    # With a margin floor, how a set's floor factors on the worlds become the one it is held by:
+    # "max", the worst world's (the default); "mean" or "cvar" (at alpha), which still tell sets
+    # apart where some world's loop is unstable for all of them (docs/robust.md).
+    floor_over: str = "max"
     seed: int = -1  # the worlds' seed; -1: the run's seed
     trunk_mass: float = 0.0  # relative half-width of the trunk's mass and inertia
     thigh_mass: float = 0.0
@@ -113,7 +117,7 @@ def default_uncertainty_config() -> UncertaintyConfig:
 
 def nominal(u: UncertaintyConfig) -> bool:
     """Whether every range is the nominal one: each world is then the exact model."""
-    keep = {k: getattr(u, k) for k in ("draws", "aggregate", "alpha", "seed")}
+    keep = {k: getattr(u, k) for k in ("draws", "aggregate", "alpha", "floor_over", "seed")}
     return dataclasses.replace(UncertaintyConfig(), **keep) == u
 
 
@@ -138,6 +142,10 @@ def checks(u: UncertaintyConfig, base_delay: int = 0, exo=None) -> list[tuple[bo
             f"uncertainty.aggregate must be one of {', '.join(risk.AGGREGATES)}",
         ),
         (0 < u.alpha <= 1, "uncertainty.alpha must be within (0, 1]"),
+        (
+            u.floor_over in risk.AGGREGATES,
+            f"uncertainty.floor_over must be one of {', '.join(risk.AGGREGATES)}",
+        ),
         (u.seed >= -1, "uncertainty.seed must be -1 (the run's) or 0 or more"),
         *(
             (0 <= getattr(u, k) < 1, f"uncertainty.{k} must be a fraction within [0, 1)")

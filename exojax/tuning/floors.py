@@ -1,6 +1,6 @@
 """The margin floors of a batch of runs (`exojax.tuning.loop`): each scenario's floor or none,
-the factor of a run's gain sets on its scenarios (over several, their worst), and the fitness the
-swarms read, the rollouts' ITAE weighted by it.
+the factor of a run's gain sets on its scenarios (over several, their worst, or their mean or
+CVaR by `Run.floor_over`), and the fitness the swarms read, the rollouts' ITAE weighted by it.
 
 A batch's floors are evaluated side by side (`margin_floor.factors`: each floor's eigenvalues on
 a thread of the host's), a cohort's patients and a robust run's worlds alike.
@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from exojax.control import margin_floor
+from exojax.core import risk
 from exojax.tuning.state import Run
 
 
@@ -31,10 +32,11 @@ class Floors:
 
     def factors(self, r: Run, gains) -> np.ndarray | None:
         """(scenarios, n, K) each floor's factor of the sets `gains` (n, K, 3); None: no floor.
-        A run of several scenarios takes their worst (largest) factor on each of them."""
+        A run of several scenarios takes, on each of them, their worst (largest) factor, or their
+        factors' mean or CVaR (`Run.floor_over`)."""
         if self.floors is None:
             return None
-        return self._worst(r, gains, {s: self.floors[s].factor(gains) for s in self._floored(r)})
+        return self._held(r, gains, {s: self.floors[s].factor(gains) for s in self._floored(r)})
 
     def factors_of_runs(self, runs: Sequence[Run], gains: Sequence) -> list:
         """`factors` of every run's sets `gains[i]`, each floor's call one task of a pool of
@@ -47,14 +49,14 @@ class Floors:
         found: list = [{} for _ in runs]
         for (i, s), factor in zip(jobs, done, strict=True):
             found[i][s] = factor
-        return [self._worst(r, gains[i], found[i]) for i, r in enumerate(runs)]
+        return [self._held(r, gains[i], found[i]) for i, r in enumerate(runs)]
 
     def _floored(self, r: Run) -> list[int]:
         """Run `r`'s scenarios that have a floor, each once."""
         return [s for s in dict.fromkeys(r.scenarios) if self.floors[s] is not None]
 
     @staticmethod
-    def _worst(r: Run, gains, found: dict) -> np.ndarray:
+    def _held(r: Run, gains, found: dict) -> np.ndarray:
         """`factors`' answer from each floored scenario's factor `found` (1 on the others)."""
         each = np.stack(
             [
@@ -64,7 +66,9 @@ class Floors:
         )
         if len(r.scenarios) == 1:
             return each
-        return np.broadcast_to(each.max(axis=0), each.shape)
+        if r.floor_over == "max":
+            return np.broadcast_to(each.max(axis=0), each.shape)
+        return np.broadcast_to(risk.aggregate(each, r.floor_over, r.alpha), each.shape)
 
     @staticmethod
     def weighted(itae, factors) -> np.ndarray:

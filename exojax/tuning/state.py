@@ -38,6 +38,8 @@ class Run:
         alpha: CVaR's tail fraction.
         tau_bounds: (lo, hi) s, the box of each group's filter Tf, tuned with the gains
             (`[control] tune_derivative_tau`); None: the gains alone.
+        floor_over: over several scenarios held to margin floors, how each group's factors on
+            them become one (`exojax.tuning.floors`): "max" (the worst), "mean" or "cvar".
     """
 
     scenarios: tuple[int, ...]
@@ -48,6 +50,7 @@ class Run:
     aggregate: str = "mean"
     alpha: float = 0.1
     tau_bounds: tuple[float, float] | None = None
+    floor_over: str = "max"
 
     @property
     def columns(self) -> int:

@@ -137,6 +137,7 @@ def _scenarios(config: cfg.Config, task: Task, zn_gains):
         u.aggregate,
         u.alpha,
         config.control.tau_bounds,
+        u.floor_over,
     )
     floors = [
         margin_floor.MarginFloor.of_task(
