@@ -35,8 +35,9 @@ while the device rolls them out, and only then waits.
 A margin floor (`exojax.control.margin_floor`, one per scenario, or none) weights each rollout's
 ITAE by the floor's factor of its gains before the swarms see it, and sets are compared by their
 weighted totals. A run over several scenarios (the worlds of a robust tune) is held by its
-scenarios' worst margins: each group's factor is the largest of its scenarios' factors, the same
-on every scenario, so the aggregate over them is scaled by it. A floor under the steps at a torque
+scenarios' worst margins: each group's factor is the largest of its scenarios' factors (or their
+mean or CVaR, `Run.floor_over`; `exojax.tuning.floors`), the same on every scenario, so the
+aggregate over them is scaled by it. A floor under the steps at a torque
 limit (`[control] max_limit_fraction`) is no business of the loop's: each engine's score already
 carries its factor (`exojax.core.metrics.limited`), which the margin floor's then multiplies; the
 final candidates are then also scored without it, so that a run reports its sets' own ITAE.
@@ -409,7 +410,7 @@ class _Iterations:
         swarms' best fitness after it; `held` (the candidate's factor, the record's) where a
         floor holds the run (`_held`). The record keeps the set of lowest aggregated total, each
         group's aggregated ITAE times its floor's factor where there are floors (over several
-        scenarios their worst)."""
+        scenarios their worst, or their mean or CVaR: `Run.floor_over`)."""
         batch = self.batch
         total = _total(together, r)
         if held is None:
