@@ -7,6 +7,7 @@ an evaluation whose rollout diverged says so and exits 1. tune and evaluate call
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 import sys
 
@@ -75,6 +76,27 @@ def _subject_sources() -> tuple[str, ...]:
     from exojax.runs import gains_files  # noqa: PLC0415
 
     return gains_files.SUBJECT_FROM
+
+
+def _certify_subjects(config: cfg.Config, steps: int) -> list[tuple[dict, cfg.Config]]:
+    """`[certify] subjects = N`: N subjects drawn by the cohort's sampler (`[cohort]`'s ranges)
+    with the worlds' seed, each as (who, its config: its height, mass and gait period, the
+    nominal task's horizon); [] where N is 0."""
+    from exojax import certify as certification  # noqa: PLC0415
+    from exojax.cohort import patients  # noqa: PLC0415
+
+    n = config.certify.subjects
+    if not n:
+        return []
+    seed = certification.certify_seed(config)
+    drawn = patients.sample(dataclasses.replace(config.cohort, n=n, seed=seed))
+    out = []
+    for p in drawn:
+        period = config.gait.period if p.period is None else p.period
+        who = {"id": p.id, "height_m": p.height, "mass_kg": p.mass, "period_s": period}
+        subject = cfg.override(config, height=p.height, mass=p.mass, period=period, steps=steps)
+        out.append((who, subject))
+    return out
 
 
 def _gains_subject_arguments(p: argparse.ArgumentParser) -> None:
@@ -375,12 +397,24 @@ def certify(args) -> int:
             "exojax certify: [certify] min_gain_margin_db / min_phase_margin_deg set a margin "
             "floor: pass --margins to check every world against it, or set them to 0"
         )
-    task = cfg.build_task(config)
-    if getattr(gain_set, "robot", None) is not None:  # a gains.yaml: its controller, as evaluate
-        task, _ = evaluation.robot_task(task, gain_set.robot, str(args.gains))
+
+    def controlled(task):  # a gains.yaml: its controller, as evaluate
+        if getattr(gain_set, "robot", None) is None:
+            return task
+        return evaluation.robot_task(task, gain_set.robot, str(args.gains))[0]
+
+    task = controlled(cfg.build_task(config))
     draws = config.certify.draws if args.draws is None else args.draws
+    if not 0 <= config.certify.subjects <= draws:
+        raise UsageError(f"exojax certify: certify.subjects must be within [0, {draws}] (--draws)")
+    subjects = [
+        (who, controlled(cfg.build_task(subject_config)))
+        for who, subject_config in _certify_subjects(config, task.steps)
+    ]
     engine = certification.choose_engine(config, args.backend, draws, task.steps)
     certification.check(config, task, engine.backend)  # before --out is made
+    for _, subject_task in subjects:
+        certification.check(config, subject_task, engine.backend)
     make_output_folder(args.out)
     if chosen.taken:
         print(_taken_text(chosen.taken, args.gains))
@@ -388,11 +422,11 @@ def certify(args) -> int:
         print(f"exojax certify: {chosen.notice}", file=sys.stderr)
     # Asked again inside, where the certificate records the answer: the same answer.
     c = certification.certify(
-        config, gain_set, draws, args.margins, task=task, backend=args.backend
+        config, gain_set, draws, args.margins, task=task, backend=args.backend, subjects=subjects
     )
     c.update(chosen.record())
     command_line = " ".join(["python -m exojax certify", *sys.argv[2:]])
-    traces = certification.worst_traces(config, gain_set, c, task)
+    traces = certification.worst_traces(config, gain_set, c, task, subjects=subjects)
     report.write(args.out, c, command_line, traces)
     print(
         f"{c['passed']}/{c['draws']} worlds pass ({c['pass_rate']:.1%}), 95 % lower bound "

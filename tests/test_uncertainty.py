@@ -135,6 +135,7 @@ def test_a_world_really_changes_the_model_and_leaves_the_nominal_alone(cycle_tas
         ("[uncertainty]\ndraws = -1\n", "uncertainty.draws"),
         ("[uncertainty]\naggregate = 'median'\n", "uncertainty.aggregate"),
         ("[uncertainty]\nfloor_over = 'worst'\n", "uncertainty.floor_over"),
+        ("[certify]\nsubjects = -1\n", "certify.subjects"),
         ("[uncertainty]\ndelay_periods = [0, 99]\n", "uncertainty.delay_periods"),
         ("[certify]\nmax_saturation = 1.5\n", "certify.max_saturation"),
     ],
@@ -292,6 +293,39 @@ def test_certify_on_eight_worlds_writes_its_three_files(tmp_path, capsys):
     assert list(traces["world"]) == [w["world"]["index"] for w in c["worst"]]
     error = np.degrees(np.abs(traces["qref"][0] - traces["q"][0]).max())
     assert error == pytest.approx(c["worst"][0]["max_error_deg"], rel=1e-12)
+
+
+def test_certify_spreads_its_worlds_over_the_cohorts_subjects(tmp_path, capsys):
+    """`[certify] subjects = 3`: the subjects are the cohort sampler's (the worlds' seed), world i
+    is drawn on subject i mod 3's own model and period, and each world's ITAE is that world's
+    rollout on its subject alone."""
+    from exojax.certify import score as certify_score  # noqa: PLC0415
+    from exojax.cohort import patients  # noqa: PLC0415
+
+    gains = tmp_path / "gains.json"
+    table = {k: {"kp": 200.0, "ki": 20.0, "kd": 5.0} for k in ("hip", "knee", "ankle")}
+    gains.write_text(json.dumps({"gains": table}))
+    (tmp_path / "c.toml").write_text("[run]\nsteps = 40\n" + RANGES + "[certify]\nsubjects = 3\n")
+    out = tmp_path / "cert"
+    args = ["certify", "--gains", str(gains), "--config", str(tmp_path / "c.toml")]
+    assert main([*args, "--draws", "5", "--out", str(out)]) == 0
+    c = json.loads((out / "certificate.json").read_text())
+    loaded = config.validate(config.load(tmp_path / "c.toml"))
+    drawn = patients.sample(dataclasses.replace(loaded.cohort, n=3, seed=loaded.run.seed))
+    assert [s["height_m"] for s in c["subjects"]] == [p.height for p in drawn]
+    assert len({s["height_m"] for s in c["subjects"]}) == 3
+    for w in c["worst"]:
+        assert w["subject"] == c["subjects"][w["world"]["index"] % 3]
+    p = drawn[4 % 3]
+    subject = config.override(loaded, height=p.height, mass=p.mass, period=p.period, steps=40)
+    (world,), (task,) = uncertainty.worlds_of(
+        config.build_task(subject), loaded.uncertainty, 0, uncertainty.CERTIFY, 1, first=4
+    )
+    alone = certify_score.world_metrics([task], np.array([[200.0, 20.0, 5.0]] * 3))
+    assert c["per_world"]["itae"][4] == pytest.approx(float(alone["itae"][0]), rel=1e-12)
+    assert world.index == 4
+    report = (out / "report.md").read_text()
+    assert "Subjects: 3 drawn by the cohort's sampler" in report and "| subject |" in report
 
 
 def test_a_batch_recorded_without_the_replay_state_is_the_same_batch(cycle_task):

@@ -4,6 +4,7 @@ from `[uncertainty]`'s ranges, against `[certify]`'s criteria, with the pass rat
 
 from exojax.certify.score import (  # noqa: F401
     certify,
+    certify_seed,
     check,
     choose_engine,
     judge,

@@ -60,6 +60,15 @@ def markdown(c: dict, command: str = "") -> str:
         f"as certify's own (never a tune's worlds); {_engine(c)}, "
         f"{c['steps']} steps of {c['dt'] * 1e3:g} ms, the evaluation noise stream.",
     ]
+    if c.get("subjects"):
+        s = c["subjects"]
+        span = {k: (min(x[k] for x in s), max(x[k] for x in s)) for k in ("height_m", "mass_kg")}
+        lines += [
+            "",
+            f"Subjects: {len(s)} drawn by the cohort's sampler (`[cohort]`'s ranges, the worlds' "
+            f"seed), world i on subject i mod {len(s)}: {span['height_m'][0]:g}-"
+            f"{span['height_m'][1]:g} m, {span['mass_kg'][0]:g}-{span['mass_kg'][1]:g} kg.",
+        ]
     if c["nominal_ranges"]:
         nominal = "**Every range of `[uncertainty]` is nominal: each world is the exact model.**"
         lines += ["", nominal]
@@ -88,13 +97,16 @@ def markdown(c: dict, command: str = "") -> str:
     ]
     lines += table(["metric", "finite", "median", "95th pct", "max"], rows)
     lines += ["", f"## The {len(c['worst'])} worst worlds (traces: worst-traces.npz)", ""]
-    header = ["world", "failed", "ITAE", "max err deg", "sat", *PARAMETERS]
+    by_subject = bool(c.get("subjects"))
+    header = ["world", *(["subject"] if by_subject else []), "failed", "ITAE", "max err deg"]
+    header += ["sat", *PARAMETERS]
     rows = []
     for w in c["worst"]:
         world = w["world"]
         rows.append(
             [
                 world["index"],
+                *([w["subject"]["id"]] if by_subject else []),
                 ", ".join(w["failed"]) or "-",
                 number(w["itae"], "{:.4g}"),
                 number(w["max_error_deg"], "{:.3g}"),

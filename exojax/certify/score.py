@@ -210,6 +210,7 @@ def certify(
     nthread: int = 0,
     task=None,
     backend: str = "mujoco",
+    subjects=(),
 ) -> dict:
     """The certificate of one gain set (a `GainSet`) on `draws` fresh worlds (None:
     `[certify] draws`): the worlds, their metrics, the pass rate and its bound, the worst.
@@ -218,16 +219,19 @@ def certify(
         task: the nominal task (a gains file's controller applied); None builds the config's.
         backend: the worlds' engine, "mujoco" (the C engine), "mjx" or "auto"
             (`choose_engine`); the worst worlds' traces are the C engine's whichever it is.
+        subjects: `[certify] subjects`' (who, task) pairs (`who` a dict of height, mass and
+            period; `task` that subject's nominal task at `task`'s horizon): world i is drawn on
+            subjects[i mod N]'s task; empty: every world on `task`.
     """
     draws = config.certify.draws if draws is None else draws
     seed = certify_seed(config)
     task = build_task(config) if task is None else task
     choice = choose_engine(config, backend, draws, task.steps)
     check(config, task, choice.backend)
+    for _, subject_task in subjects:
+        check(config, subject_task, choice.backend)
     began = time.perf_counter()
-    worlds, tasks = uncertainty.worlds_of(
-        task, config.uncertainty, seed, uncertainty.CERTIFY, draws
-    )
+    worlds, tasks = _worlds(config, task, seed, 0, draws, subjects)
     seconds = {"worlds_s": time.perf_counter() - began}
     began = time.perf_counter()
     if choice.backend == "mjx":
@@ -245,6 +249,7 @@ def certify(
     worst = [
         {
             "world": worlds[i].to_dict(),
+            **({"subject": subjects[i % len(subjects)][0]} if subjects else {}),
             "failed": failed[i],
             **{key: _plain(values[i]) for key, values in metrics.items()},
         }
@@ -273,19 +278,32 @@ def certify(
         "per_world": {key: [_plain(v) for v in values] for key, values in metrics.items()},
         "per_world_passed": [bool(p) for p in passed],
         "nominal_ranges": uncertainty.nominal(config.uncertainty),
+        **({"subjects": [who for who, _ in subjects]} if subjects else {}),
     }
 
 
-def worst_traces(config: Config, gain_set, certificate: dict, task=None, nthread: int = 0):
+def _worlds(config: Config, task, seed: int, first: int, n: int, subjects=()):
+    """(worlds, tasks) of certify's worlds first .. first + n - 1, each drawn by its index alone
+    (the same world whoever else is drawn): on `task`, or on subject i mod N's task."""
+    u = config.uncertainty
+    if not subjects:
+        return uncertainty.worlds_of(task, u, seed, uncertainty.CERTIFY, n, first)
+    drawn = [
+        uncertainty.worlds_of(subjects[i % len(subjects)][1], u, seed, uncertainty.CERTIFY, 1, i)
+        for i in range(first, first + n)
+    ]
+    return [w for (w,), _ in drawn], [t for _, (t,) in drawn]
+
+
+def worst_traces(
+    config: Config, gain_set, certificate: dict, task=None, nthread: int = 0, subjects=()
+):
     """The worst worlds of `certificate` re-simulated to traces: {"world" (n,), "t" (T,),
     "qref", "q", "ctrl", "tau" (n, T, 6)}, the worlds redrawn from their indices (a world is
-    the same whoever else is drawn)."""
+    the same whoever else is drawn), on their subjects' tasks where `subjects` (`certify`'s)."""
     task = build_task(config) if task is None else task
-    u, seed = config.uncertainty, certificate["seed"]
     index = [w["world"]["index"] for w in certificate["worst"]]
-    tasks = [
-        uncertainty.worlds_of(task, u, seed, uncertainty.CERTIFY, 1, first=i)[1][0] for i in index
-    ]
+    tasks = [_worlds(config, task, certificate["seed"], i, 1, subjects)[1][0] for i in index]
     n = len(tasks)
     gains = np.repeat(np.asarray(gain_set.values, float)[None], n, 0)
     _, rec = rollout_mujoco.record_batch(tasks, np.arange(n), gains, nthread, replay=False)

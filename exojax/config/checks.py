@@ -315,6 +315,10 @@ def _worlds_checks(config: Config) -> list[tuple[bool, str]]:
             f"certify.seed must be -1 (the run's) or within [0, {SEED_MAX}]",
         ),
         (c.max_error_deg > 0, "certify.max_error_deg must be positive"),
+        (
+            0 <= c.subjects <= c.draws,
+            "certify.subjects must be 0 (the one subject) or within [1, certify.draws]",
+        ),
         (0 <= c.max_saturation <= 1, "certify.max_saturation must be a fraction within [0, 1]"),
         (c.min_gain_margin_db >= 0, "certify.min_gain_margin_db must be 0 (none) or positive"),
         (c.min_phase_margin_deg >= 0, "certify.min_phase_margin_deg must be 0 (none) or positive"),

@@ -103,6 +103,10 @@ class CertifyConfig:
     max_saturation: float = 0.1  # the largest fraction of steps a command may sit at its limit
     min_gain_margin_db: float = 0.0  # the margins' floors (with --margins); 0: none
     min_phase_margin_deg: float = 0.0
+    # 0: every world on the config's subject (or the gains'); N > 0: the worlds spread over N
+    # subjects drawn by the cohort's sampler ([cohort]'s ranges, the worlds' seed), world i on
+    # subject i mod N, each on its own model, gait period and closed gait, at one horizon.
+    subjects: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
