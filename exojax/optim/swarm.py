@@ -366,8 +366,10 @@ def best_set(
 
 
 def best_fitness_per_group(global_fitness: jax.Array, restarts: int = 1) -> jax.Array:
-    """(R G,) global fitness to (G,): every swarm's best over the starts."""
-    return jnp.min(_by_start(global_fitness, restarts), axis=0)
+    """(..., R G) global fitness to (..., G): every swarm's best over the starts (leading axes:
+    the runs of a group, read at once)."""
+    shape = jnp.shape(global_fitness)
+    return jnp.min(jnp.reshape(global_fitness, (*shape[:-1], restarts, -1)), axis=-2)
 
 
 def swarm_center(zn_gains: jax.Array, mode: str) -> jax.Array:

@@ -57,9 +57,3 @@ def make_update(config: swarm.SwarmConfig, tau_bounds) -> Callable:
         return update(key_update, state, fitness), key
 
     return jax.jit(jax.vmap(one))
-
-
-def make_best_fitness(restarts: int) -> Callable:
-    """`best(global_fitness (R, restarts G)) -> (R, G)`: every swarm's best over its starts."""
-    one = functools.partial(swarm.best_fitness_per_group, restarts=restarts)
-    return jax.jit(jax.vmap(one))

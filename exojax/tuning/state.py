@@ -195,9 +195,10 @@ class Batch:
         back once per group of runs."""
         out: list = [None] * len(self.runs)
         for g, (config, _, members) in enumerate(self.groups):
-            values = np.asarray(self.states[g].global_fitness)  # (runs, restarts G)
-            # `swarm.best_fitness_per_group` on every run at once: a min, exact in any layout.
-            best = values.reshape(len(members), config.restarts, -1).min(axis=1)
+            # (runs, restarts G) -> (runs, G), every run at once, then one copy to the host.
+            best = np.asarray(
+                swarm.best_fitness_per_group(self.states[g].global_fitness, config.restarts)
+            )
             for j, i in enumerate(members):
                 out[i] = best[j]
         return out
