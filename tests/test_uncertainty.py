@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 
@@ -122,6 +123,32 @@ def test_a_world_really_changes_the_model_and_leaves_the_nominal_alone(cycle_tas
     assert not np.allclose(
         rollout_mujoco.evaluate(short, gains), rollout_mujoco.evaluate(moved, gains)
     )
+
+
+def test_a_world_with_dry_friction_runs_the_solve_to_convergence(cycle_task):
+    """Under dry friction the C engine's line search stops short at the model's cap (4 trips)
+    and the joints move away from the converged solve; a world that draws `frictionloss` runs it
+    to `DRY_FRICTION_LS_ITERATIONS` and follows the converged solve; a world without it keeps
+    the model's cap."""
+    gains = np.array([[600.0, 300.0, 30.0], [400.0, 200.0, 20.0], [150.0, 60.0, 5.0]])
+    short = dataclasses.replace(cycle_task, qref=cycle_task.qref[:300])
+    world = uncertainty.apply(short, uncertainty.World(0, frictionloss=0.5))
+    assert world.mj_model.opt.ls_iterations == uncertainty.DRY_FRICTION_LS_ITERATIONS
+    assert uncertainty.apply(short, uncertainty.World(0)).mj_model.opt.ls_iterations == 4
+
+    def solved(t, ls_iterations: int, iterations: int, tolerance: float):
+        m = copy.copy(t.mj_model)
+        m.opt.ls_iterations, m.opt.iterations, m.opt.tolerance = (
+            ls_iterations,
+            iterations,
+            tolerance,
+        )
+        return rollout_mujoco.traces(dataclasses.replace(t, mj_model=m), gains)["q"]
+
+    converged = solved(world, 50, 100, 1e-12)
+    capped = solved(world, 4, world.mj_model.opt.iterations, world.mj_model.opt.tolerance)
+    assert np.abs(capped - converged).max() > 1e-4  # what the cap costs (3e-4 rad here)
+    np.testing.assert_allclose(rollout_mujoco.traces(world, gains)["q"], converged, atol=1e-9)
 
 
 @pytest.mark.parametrize(

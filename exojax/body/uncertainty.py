@@ -236,6 +236,16 @@ class World:
         return dataclasses.asdict(self)
 
 
+# The line search's cap in a world with dry friction on its joints. The model's cap (4 trips,
+# models/exo_human.xml) was measured on a model without dry friction; under `frictionloss` the C
+# engine's line search stops short at it, and over 4 000 steps a world's ITAE ended up to 15 % off
+# the converged solve (Newton 100, line search 50, tolerance 1e-12), while 16 trips gave the
+# converged solve to 8e-7 over 20 of robust.toml's worlds (benchmarks/cpu-2026-12-25/dry-friction/).
+# MJX's line search, another algorithm, already converged at 4; it runs the 16 trips too (one
+# model for both engines), which cost it 6 % more time on the CPU.
+DRY_FRICTION_LS_ITERATIONS = 16
+
+
 def draw_worlds(u: UncertaintyConfig, seed: int, purpose: int, n: int, first: int = 0):
     """Worlds first .. first + n - 1 of (seed, purpose): each from its own generator, so a world
     is the same whoever else is drawn (a tune's worlds with `TUNING`, certify's with
@@ -293,6 +303,8 @@ def apply(task: Task, world: World, noise_seed: int = 0) -> Task:
     dofs = m.jnt_dofadr[adr.joint]
     m.dof_damping[dofs] *= world.damping
     m.dof_frictionloss[dofs] += world.frictionloss
+    if world.frictionloss > 0:
+        m.opt.ls_iterations = max(m.opt.ls_iterations, DRY_FRICTION_LS_ITERATIONS)
     # filterexact's time constant is dynprm[0] (the 10 ms lag of the built-in motors).
     m.actuator_dynprm[adr.actuator, 0] *= world.motor_lag
     if world.weak_scale != 1.0:
