@@ -12,7 +12,8 @@ Writes OUT/dry-friction.json ("relative_difference": per world, each run's ITAE 
 `c_converged`, and "mjx_world vs c_world"; the largest of each) and prints a table.
 
     python benchmarks/dry_friction.py --gains benchmarks/cpu-2026-12-22/paper-result.json \
-        --config benchmarks/gpu-robust/robust.toml --draws 20 --out benchmarks/cpu-2026-12-25/dry-friction
+        --config benchmarks/gpu-robust/robust.toml --draws 20 \
+        --out benchmarks/cpu-2026-12-25/dry-friction
 """
 
 from __future__ import annotations
