@@ -7,8 +7,9 @@ draws it), one gain set, each world's ITAE on:
 - `c_world`: the C engine on the world as `uncertainty.apply` builds it (its cap raised where it
   draws dry friction): what certify and a robust tune run;
 - `c_converged`: Newton 100 iterations, line search 50, tolerance 1e-12;
-- `mjx_world`: MJX (JAX's kernels, float32, this machine's JAX device) on the worlds as built.
-Writes OUT/dry-friction.json ("relative_difference": per world, each run's ITAE against
+- `mjx_world`: MJX (JAX's kernels, float32 or `--precision float64`, this machine's JAX device)
+  on the worlds as built.
+Writes OUT/dry-friction-PRECISION.json ("relative_difference": per world, each run's ITAE against
 `c_converged`, and "mjx_world vs c_world"; the largest of each) and prints a table.
 
     python benchmarks/dry_friction.py --gains benchmarks/cpu-2026-12-22/paper-result.json \
@@ -52,6 +53,7 @@ def main() -> None:
     ap.add_argument("--config", type=pathlib.Path, required=True)
     ap.add_argument("--draws", type=int, default=20)
     ap.add_argument("--no-mjx", action="store_true")
+    ap.add_argument("--precision", choices=score.MJX_PRECISIONS, default="float32", help="MJX's")
     ap.add_argument("--out", type=pathlib.Path, required=True)
     args = ap.parse_args()
     config = api.subject_of(args.gains, cfg.load(args.config)).config
@@ -69,7 +71,9 @@ def main() -> None:
         "c_converged": lambda: score.world_metrics(_with_solver(worlds, **CONVERGED), gains),
     }
     if not args.no_mjx:
-        runs["mjx_world"] = lambda: score.world_metrics_mjx(worlds, gains)[0]
+        runs["mjx_world"] = lambda: score.world_metrics_mjx(
+            worlds, gains, precision=args.precision
+        )[0]
     itae, seconds = {}, {}
     for name, run in runs.items():
         began = time.perf_counter()
@@ -87,6 +91,7 @@ def main() -> None:
         "gains": str(args.gains),
         "config": str(args.config),
         "draws": args.draws,
+        "mjx_precision": args.precision,
         "model_ls_iterations": model_cap,
         "world_ls_iterations": [w.mj_model.opt.ls_iterations for w in worlds],
         "converged_solver": CONVERGED,
@@ -97,7 +102,7 @@ def main() -> None:
         "seconds": seconds,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "dry-friction.json").write_text(json.dumps(out, indent=2) + "\n")
+    (args.out / f"dry-friction-{args.precision}.json").write_text(json.dumps(out, indent=2) + "\n")
     print("| ITAE against | largest relative difference | worlds within 1e-3 |")
     print("|---|---:|---:|")
     for k, v in against.items():

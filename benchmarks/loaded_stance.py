@@ -75,8 +75,8 @@ def _met(test, value) -> bool:
         return False
 
 
-def row(name: str, iterations: int, out: pathlib.Path) -> dict:
-    config = cfg.override(cfg.load(LOADED), iterations=iterations, backend="mujoco")
+def row(name: str, iterations: int, out: pathlib.Path, path: pathlib.Path = LOADED) -> dict:
+    config = cfg.override(cfg.load(path), iterations=iterations, backend="mujoco")
     config = cfg.validate(dataclasses.replace(config, subject=SUBJECTS[name]))
     started = time.perf_counter()
     result = tuning.run(config, out / name, force=True)
@@ -146,11 +146,12 @@ def main(argv=None) -> int:
     p.add_argument("--iterations", type=int, default=30)
     p.add_argument("--subjects", nargs="+", default=list(SUBJECTS), choices=list(SUBJECTS))
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/loaded_stance"))
+    p.add_argument("--config", type=pathlib.Path, default=LOADED, help="default: %(default)s")
     args = p.parse_args(argv)
     rows = []
     args.out.mkdir(parents=True, exist_ok=True)
     for name in args.subjects:
-        rows.append(row(name, args.iterations, args.out))
+        rows.append(row(name, args.iterations, args.out, args.config))
         print(json.dumps(json_safe(rows[-1])), flush=True)
         (args.out / "rows.json").write_text(json.dumps(json_safe(rows), indent=2) + "\n")
     (args.out / "table.md").write_text(table(rows))

@@ -374,6 +374,14 @@ def _certify_parser(sub) -> None:
         "first); the worst worlds' traces are the C engine's either way. The config's "
         "run.backend is the tune's, not read here",
     )
+    c.add_argument(
+        "--precision",
+        choices=("float32", "float64"),
+        default="float32",
+        help="MJX's arithmetic (--backend mjx or auto, JAX's kernels): float32, the default, or "
+        "float64, as the C engine computes, for worlds at a torque limit or in dry friction, "
+        "which amplify float32's last digits",
+    )
     _gains_subject_arguments(c)
 
 
@@ -412,6 +420,8 @@ def certify(args) -> int:
         for who, subject_config in _certify_subjects(config, task.steps)
     ]
     engine = certification.choose_engine(config, args.backend, draws, task.steps)
+    if engine.backend == "mjx" and args.precision == "float64" and config.run.mjx_impl != "jax":
+        raise UsageError(f"exojax certify: --precision {certification.MJX_FLOAT64_ONLY_JAX}")
     certification.check(config, task, engine.backend)  # before --out is made
     for _, subject_task in subjects:
         certification.check(config, subject_task, engine.backend)
@@ -422,7 +432,14 @@ def certify(args) -> int:
         print(f"exojax certify: {chosen.notice}", file=sys.stderr)
     # Asked again inside, where the certificate records the answer: the same answer.
     c = certification.certify(
-        config, gain_set, draws, args.margins, task=task, backend=args.backend, subjects=subjects
+        config,
+        gain_set,
+        draws,
+        args.margins,
+        task=task,
+        backend=args.backend,
+        subjects=subjects,
+        precision=args.precision,
     )
     c.update(chosen.record())
     command_line = " ".join(["python -m exojax certify", *sys.argv[2:]])

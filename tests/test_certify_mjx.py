@@ -73,6 +73,21 @@ def test_mjx_world_metrics_equal_the_c_engines(conf):
     _close(on_mjx, on_c, task.steps)
 
 
+def test_mjx_in_float64_equals_the_c_engine_to_round_off(conf):
+    """In float64 MJX computes what the C engine does: the same worlds' ITAE, max error and
+    saturation to 1e-9 (float32 is held to 1e-3 above); Warp's kernels refuse float64."""
+    c = config.load(conf)
+    task = config.build_task(c)
+    _, tasks = uncertainty.worlds_of(task, c.uncertainty, 0, uncertainty.CERTIFY, WORLDS)
+    gains = np.array(list(GAINS.values()))
+    on_c = certify_score.world_metrics(tasks, gains)
+    on_mjx, _ = certify_score.world_metrics_mjx(tasks, gains, precision="float64")
+    for key in ("itae", "max_error_deg", "saturation"):
+        np.testing.assert_allclose(on_mjx[key], on_c[key], rtol=1e-9, err_msg=key)
+    with pytest.raises(ValueError, match="JAX's kernels only"):
+        certify_score.world_metrics_mjx(tasks, gains, impl="warp", precision="float64")
+
+
 @needs_native
 def test_certify_on_mjx_writes_the_c_engines_files(tmp_path, capsys, conf):
     """`certify --backend mjx` writes the files the C engine's certify writes, with the same
@@ -92,6 +107,7 @@ def test_certify_on_mjx_writes_the_c_engines_files(tmp_path, capsys, conf):
     )
     assert (on_c["engine"], on_mjx["engine"]) == ("mujoco", "mjx")
     assert on_mjx["mjx_impl"] == "jax" and on_mjx["device"].startswith("cpu:")
+    assert on_mjx["mjx_precision"] == "float32" and "mjx_precision" not in on_c
     assert {"worlds_s", "put_s", "compile_s", "run_s", "metrics_s"} <= set(on_mjx["seconds"])
     per_c, per_mjx = on_c["per_world"], on_mjx["per_world"]
     _close(
@@ -128,3 +144,16 @@ def test_certify_refuses_worlds_of_their_own_loop_on_mjx(tmp_path, capsys):
     c = config.load(conf)
     choice = certify_score.choose_engine(c, "auto", 1000, 4000)
     assert choice.backend == "mujoco" and "own loop" in choice.reason
+
+
+def test_certify_refuses_float64_on_warps_kernels(tmp_path, capsys):
+    """--precision float64 is JAX's kernels' alone: on Warp's it is one line and exit 2, before
+    anything is written."""
+    conf = tmp_path / "warp.toml"
+    conf.write_text('[run]\nsteps = 20\nmjx_impl = "warp"\n' + RANGES)
+    gains = _gains_file(tmp_path)
+    argv = ["certify", "--gains", str(gains), "--config", str(conf), "--out", str(tmp_path / "o")]
+    code = main([*argv, "--backend", "mjx", "--precision", "float64"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "JAX's kernels only" in err and not (tmp_path / "o").exists()

@@ -3,6 +3,8 @@ from `[uncertainty]`'s ranges, against `[certify]`'s criteria, with the pass rat
 95 % lower bound (`exojax.certify.score`; the files: `exojax.certify.report`)."""
 
 from exojax.certify.score import (  # noqa: F401
+    MJX_FLOAT64_ONLY_JAX,
+    MJX_PRECISIONS,
     certify,
     certify_seed,
     check,

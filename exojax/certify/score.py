@@ -82,17 +82,40 @@ def world_metrics(tasks, gains: np.ndarray, nthread: int = 0, chunk: int = CHUNK
 
 
 def world_metrics_mjx(
-    tasks, gains: np.ndarray, impl: str = "jax", chunk: int = MJX_CHUNK
+    tasks,
+    gains: np.ndarray,
+    impl: str = "jax",
+    chunk: int = MJX_CHUNK,
+    precision: str = "float32",
 ) -> tuple[dict, dict]:
     """`world_metrics` on MJX, and the seconds it took: ({"itae", "max_error_deg", "diverged",
     "saturation"} arrays (n,), {"put_s", "compile_s", "run_s"} summed over the calls).
 
-    World i is scenario i of one batch (particle axis 1), `tasks` all of one loop.
+    World i is scenario i of one batch (particle axis 1), `tasks` all of one loop. `precision`
+    "float64" runs JAX's kernels in double precision, as the C engine does (`MJX_PRECISIONS`).
 
     Raises:
         ScenarioError: worlds of their own loop (delay, noise), which one MJX program cannot run.
+        ValueError: a precision not in `MJX_PRECISIONS`, or float64 on Warp's kernels.
     """
     # MJX loads only where it runs.
+    import jax  # noqa: PLC0415
+
+    if precision not in MJX_PRECISIONS or (precision == "float64" and impl != "jax"):
+        raise ValueError(f"precision {precision!r} with impl {impl!r}: {MJX_FLOAT64_ONLY_JAX}")
+    with jax.enable_x64(precision == "float64"):
+        return _world_metrics_mjx(tasks, gains, impl, chunk)
+
+
+# MJX's precisions. In float32 a world that sits at a torque limit or sticks in dry friction
+# amplifies the last digits over a horizon: on the CPU, over 20 of robust.toml's worlds x 4 000
+# steps, MJX matched the C engine to 1e-3 in 18 and was 2.6 % off in one at a limit on 83 % of its
+# samples; in float64 that world matched to 6e-8 (benchmarks/cpu-2026-12-25/dry-friction/).
+MJX_PRECISIONS = ("float32", "float64")
+MJX_FLOAT64_ONLY_JAX = 'float64 runs on JAX\'s kernels only (run.mjx_impl = "jax")'
+
+
+def _world_metrics_mjx(tasks, gains: np.ndarray, impl: str, chunk: int) -> tuple[dict, dict]:
     from exojax.engines import scenarios  # noqa: PLC0415
     from exojax.engines.mjx import scenarios as scenarios_mjx  # noqa: PLC0415
 
@@ -211,6 +234,7 @@ def certify(
     task=None,
     backend: str = "mujoco",
     subjects=(),
+    precision: str = "float32",
 ) -> dict:
     """The certificate of one gain set (a `GainSet`) on `draws` fresh worlds (None:
     `[certify] draws`): the worlds, their metrics, the pass rate and its bound, the worst.
@@ -222,6 +246,8 @@ def certify(
         subjects: `[certify] subjects`' (who, task) pairs (`who` a dict of height, mass and
             period; `task` that subject's nominal task at `task`'s horizon): world i is drawn on
             subjects[i mod N]'s task; empty: every world on `task`.
+        precision: MJX's, "float32" or "float64" (`world_metrics_mjx`); the C engine's is
+            float64 whatever this says.
     """
     draws = config.certify.draws if draws is None else draws
     seed = certify_seed(config)
@@ -235,7 +261,9 @@ def certify(
     seconds = {"worlds_s": time.perf_counter() - began}
     began = time.perf_counter()
     if choice.backend == "mjx":
-        metrics, parts = world_metrics_mjx(tasks, gain_set.values, config.run.mjx_impl)
+        metrics, parts = world_metrics_mjx(
+            tasks, gain_set.values, config.run.mjx_impl, precision=precision
+        )
         seconds.update(parts)
     else:
         metrics = world_metrics(tasks, gain_set.values, nthread)
@@ -263,7 +291,11 @@ def certify(
         "engine": choice.backend,
         "engine_why": choice.reason,
         "device": engine_choice.device_name(choice.backend),
-        **({"mjx_impl": config.run.mjx_impl} if choice.backend == "mjx" else {}),
+        **(
+            {"mjx_impl": config.run.mjx_impl, "mjx_precision": precision}
+            if choice.backend == "mjx"
+            else {}
+        ),
         "seconds": seconds,
         "steps": int(task.steps),
         "dt": task.dt,
