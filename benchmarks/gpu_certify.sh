@@ -17,6 +17,10 @@
 #   bash benchmarks/gpu_certify.sh warp  # pytest -q -k warp on the card, where warp's parts are
 #                                        # carried (WARP_PARTS) and pytest imports; else skipped
 #
+# PRECISION=float64 runs MJX's certifies in double precision (`certify --precision`), the C
+# engine's arithmetic: what the 1e-3 comparison with the C engine needs on worlds at a torque
+# limit (benchmarks/cpu-2026-12-25/dry-friction/).
+#
 # The worlds: benchmarks/gpu-robust/robust.toml's [uncertainty] (model fields only, the ideal
 # loop of the paper's run that tuned the set). SCALE=tiny is the same script at a size a CPU
 # runs in minutes (200 steps, 8 worlds, 4 compared), to try it end to end: with
@@ -72,7 +76,7 @@ timed() {  # timed NAME LIMIT COMMAND...: run with a limit, log it, append its r
 
 certify() {  # certify NAME BACKEND DRAWS LIMIT
   timed "$1" "$4" "$py" -m exojax certify --gains "$gains" --config "$config" --draws "$3" \
-    --backend "$2" --out "$runs/$1"
+    --backend "$2" --precision "${PRECISION:-float32}" --out "$runs/$1"
 }
 
 case $stage in
