@@ -183,6 +183,61 @@ def test_resume_from_a_checkpoint_without_host_s(tmp_path, monkeypatch):
         assert len(a.history["host_s"]) == len(a.history["iteration_s"]) == 4
 
 
+def test_the_floors_run_beside_an_engine_whose_launch_waits(monkeypatch):
+    """An engine whose launch returns only when its rollouts are done (the C engine, MJX on Warp's
+    kernels): the floors' factors are computed meanwhile, not after it (the stub engine waits
+    for them inside its launch, which would never end were they computed after it), the time in
+    the launch is the engine's and not host_s, and the results are those of an engine that
+    returns at once."""
+    import threading  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    task = cfg.build_task(cfg.override(cfg.default_config(), steps=20))
+    config = dataclasses.replace(_swarm_config(1), iterations=3)
+    runs = [tuning_loop.Run((0,), config, 3, ZN), tuning_loop.Run((0,), config, 4, ZN)]
+    monkeypatch.setattr(scenarios, "make_evaluator", _stub_evaluator(scenarios.make_evaluator))
+    at_once = tuning_loop.run([task], runs)
+    factored, in_launch = threading.Event(), []
+    original = tuning_floors.Floors.factors_of_runs
+
+    def factors_of_runs(self, runs, gains):
+        out = original(self, runs, gains)
+        factored.set()
+        return out
+
+    def waiting(make):
+        def made(*args, **kwargs):
+            score = make(*args, **kwargs)
+
+            def launch(gains, stream=None):
+                start = time.perf_counter()
+                if len(in_launch) < config.iterations:  # the final candidates' calls have none
+                    assert factored.wait(30), "the floors waited for the engine"
+                    factored.clear()
+                itae = score(gains, stream)
+                in_launch.append(time.perf_counter() - start)
+                return lambda: itae
+
+            score.launch = launch
+            return score
+
+        return made
+
+    monkeypatch.setattr(tuning_floors.Floors, "factors_of_runs", factors_of_runs)
+    monkeypatch.setattr(
+        scenarios, "make_evaluator", waiting(_stub_evaluator(scenarios.make_evaluator))
+    )
+    waited = tuning_loop.run([task], runs)
+    assert len(in_launch) >= 3  # the iterations' calls, then the final candidates'
+    for a, b in zip(waited, at_once, strict=True):
+        np.testing.assert_array_equal(a.gains, b.gains)
+        assert a.history["combined"] == b.history["combined"]
+        for k, (total, host) in enumerate(
+            zip(a.history["iteration_s"], a.history["host_s"], strict=True)
+        ):
+            assert 0 <= host <= total - in_launch[k] + 1e-6
+
+
 def test_warp_refuses_a_call_beyond_its_buffers():
     """A warp call of more simulations than its contact buffer was sized for is refused; one of
     at most as many runs."""

@@ -28,9 +28,12 @@ iteration count and one number of gain groups (K). Every iteration is checkpoint
 one checkpoint (`exojax.tuning.state.Batch`); its history keeps each iteration's seconds
 (`iteration_s`) and the part of them not spent waiting on the engine (`host_s`).
 
-Where the evaluator can launch a call without waiting for it (MJX's `score.launch`: JAX's
-dispatch is asynchronous), the host computes the margin floors' factors of the iteration's sets
-while the device rolls them out, and only then waits.
+The margin floors' factors of the iteration's sets are computed on a worker thread while the
+engine rolls them out: MJX on JAX's kernels returns from its launch at once (`score.launch`: JAX's
+dispatch is asynchronous), but the C engine and MJX on Warp's kernels run inside the call (on an
+H200, a launch on Warp's kernels returned only when the rollouts were done:
+`benchmarks/h200-2026-12-25/robust-warp-cvar/`), so the factors would otherwise wait for them.
+The factors do not depend on when they are computed: the results are the same to the bit.
 
 A margin floor (`exojax.control.margin_floor`, one per scenario, or none) weights each rollout's
 ITAE by the floor's factor of its gains before the swarms see it, and sets are compared by their
@@ -45,6 +48,7 @@ final candidates are then also scored without it, so that a run reports its sets
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
@@ -283,18 +287,19 @@ class _Iterations:
 
     def _launch(self, gains: np.ndarray, stream, score=None) -> Callable[[], np.ndarray]:
         """Start one engine call of `gains` (rows, width, K, C); its ITAE (rows, width, K) when
-        the returned function is called. An evaluator with `launch` returns before the engine
-        is done (MJX: JAX's dispatch is asynchronous), so the host works while it runs; any
-        other is waited on here."""
+        the returned function is called. An evaluator with `launch` may return before the engine
+        is done (MJX on JAX's kernels: JAX's dispatch is asynchronous; on Warp's kernels the
+        launch itself waits); any other is waited on here. Both count as the engine's time."""
         score = self.score if score is None else score
         launch = getattr(score, "launch", None)
         start = time.perf_counter()
         if launch is None:
             itae = score(gains, stream)
             pending = lambda: itae  # noqa: E731
-            self.waited += time.perf_counter() - start
         else:
             pending = launch(gains, stream)
+        # The engine's time, also where a launch returns only when the engine is done.
+        self.waited += time.perf_counter() - start
 
         def result() -> np.ndarray:
             start = time.perf_counter()
@@ -374,19 +379,29 @@ class _Iterations:
 
     def iterate(self, checkpoints, start, stop_after, progress, origin) -> bool:
         """Iterations `start` .. K - 1; False where `stop_after` ended them first."""
+        total = self.runs[0].swarm.iterations
+        last = total if stop_after is None else min(total, start + stop_after)
+        with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="floors") as worker:
+            self._iterations(worker, checkpoints, range(start, last), progress, origin)
+        return last == total
+
+    def _iterations(self, worker, checkpoints, iterations: range, progress, origin) -> None:
         batch, runs, floors = self.batch, self.runs, self.floors
         total = runs[0].swarm.iterations
-        last = total if stop_after is None else min(total, start + stop_after)
         tick = time.perf_counter()
         self.waited = 0.0
-        for k in range(start, last):
+        for k in iterations:
             gains, together, call = self._rows()
+            # The floors' factors on the worker while the engine runs (the module's docstring).
+            floored = worker.submit(
+                lambda gains=gains, together=together: (
+                    floors.factors_of_runs(runs, gains),
+                    self._held(together),
+                )
+            )
             # Iteration k reads the loop's noise of its own stream: a resume draws the same.
-            pending = self._launch(call, control_loop.tuning_stream(k))
-            # The floors' factors are the host's work while the engine runs.
-            factors = floors.factors_of_runs(runs, gains)
-            held = self._held(together)
-            itae = pending()
+            itae = self._launch(call, control_loop.tuning_stream(k))()
+            factors, held = floored.result()
             for g, group in enumerate(self.groups):
                 self._update(g, group, itae, len(gains[group.members[0]]), factors)
             now = time.perf_counter()
@@ -402,7 +417,6 @@ class _Iterations:
                 checkpoints.save(k, batch.snapshot(), batch.histories())
             if progress is not None:
                 progress(k + 1, total, seconds, bests)
-        return last == total
 
     def _record(self, i, r: Run, candidate, together, best, held):
         """This iteration's record of run i. `candidate` (K, 3) is the set its swarms' bests made
