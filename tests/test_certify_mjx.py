@@ -73,19 +73,31 @@ def test_mjx_world_metrics_equal_the_c_engines(conf):
     _close(on_mjx, on_c, task.steps)
 
 
-def test_mjx_in_float64_equals_the_c_engine_to_round_off(conf):
-    """In float64 MJX computes what the C engine does: the same worlds' ITAE, max error and
-    saturation to 1e-9 (float32 is held to 1e-3 above); Warp's kernels refuse float64."""
-    c = config.load(conf)
-    task = config.build_task(c)
-    _, tasks = uncertainty.worlds_of(task, c.uncertainty, 0, uncertainty.CERTIFY, WORLDS)
-    gains = np.array(list(GAINS.values()))
-    on_c = certify_score.world_metrics(tasks, gains)
-    on_mjx, _ = certify_score.world_metrics_mjx(tasks, gains, precision="float64")
+@needs_native
+def test_certify_in_float64_over_subjects_equals_the_c_engine(tmp_path):
+    """`certify --backend mjx --precision float64` with the worlds spread over two subjects of the
+    cohort's sampler (their models differ, so each world is put in full): every world's ITAE,
+    max error and saturation are the C engine's to 1e-9 (float32 is held to 1e-3 above), with
+    the same subjects; Warp's kernels refuse float64."""
+    conf = tmp_path / "subjects.toml"
+    conf.write_text(TEXT + "subjects = 2\n")
+    gains = _gains_file(tmp_path)
+    args = ["certify", "--gains", str(gains), "--config", str(conf), "--draws", str(WORLDS)]
+    assert main([*args, "--out", str(tmp_path / "c")]) == 0
+    assert (
+        main([*args, "--out", str(tmp_path / "m"), "--backend", "mjx", "--precision", "float64"])
+        == 0
+    )
+    on_c, on_mjx = (json.loads((tmp_path / d / "certificate.json").read_text()) for d in "cm")
+    assert on_mjx["mjx_precision"] == "float64" and len(on_c["subjects"]) == 2
+    assert on_mjx["subjects"] == on_c["subjects"]
     for key in ("itae", "max_error_deg", "saturation"):
-        np.testing.assert_allclose(on_mjx[key], on_c[key], rtol=1e-9, err_msg=key)
+        np.testing.assert_allclose(
+            on_mjx["per_world"][key], on_c["per_world"][key], rtol=1e-9, err_msg=key
+        )
+    tasks = [config.build_task(config.load(conf))]
     with pytest.raises(ValueError, match="JAX's kernels only"):
-        certify_score.world_metrics_mjx(tasks, gains, impl="warp", precision="float64")
+        certify_score.world_metrics_mjx(tasks, np.ones((3, 3)), impl="warp", precision="float64")
 
 
 @needs_native
