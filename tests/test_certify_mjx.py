@@ -1,8 +1,8 @@
 """`certify` on MJX: the worlds as one scenario batch, scored as the C engine scores them.
 
-Both tests run the same three worlds of the same config (so the second compiles nothing the
-first did not: the persistent cache serves it), 150 steps of 2 ms: one MJX program, about half
-a minute to compile on two cores.
+The float32 tests run the same three worlds of the same config (so the second compiles nothing
+the first did not: the persistent cache serves it), 150 steps of 2 ms: one MJX program, about half
+a minute to compile on two cores; the float64 test compiles one more.
 """
 
 from __future__ import annotations
