@@ -183,12 +183,12 @@ def test_resume_from_a_checkpoint_without_host_s(tmp_path, monkeypatch):
         assert len(a.history["host_s"]) == len(a.history["iteration_s"]) == 4
 
 
-def test_the_floors_run_beside_an_engine_whose_launch_waits(monkeypatch):
-    """An engine whose launch returns only when its rollouts are done (the C engine, MJX on Warp's
+def test_the_floors_run_beside_an_engine_call(monkeypatch):
+    """An engine call returns only when its rollouts are done (the C engine, MJX on Warp's
     kernels): the floors' factors are computed meanwhile, not after it (the stub engine waits
-    for them inside its launch, which would never end were they computed after it), the time in
-    the launch is the engine's and not host_s, and the results are those of an engine that
-    returns at once."""
+    for them inside its call, which would never end were they computed after it), the call's
+    time is the engine's and not host_s, and the results are those of an engine that does not
+    wait."""
     import threading  # noqa: PLC0415
     import time  # noqa: PLC0415
 
@@ -197,7 +197,7 @@ def test_the_floors_run_beside_an_engine_whose_launch_waits(monkeypatch):
     runs = [tuning_loop.Run((0,), config, 3, ZN), tuning_loop.Run((0,), config, 4, ZN)]
     monkeypatch.setattr(scenarios, "make_evaluator", _stub_evaluator(scenarios.make_evaluator))
     at_once = tuning_loop.run([task], runs)
-    factored, in_launch = threading.Event(), []
+    factored, in_call = threading.Event(), []
     original = tuning_floors.Floors.factors_of_runs
 
     def factors_of_runs(self, runs, gains):
@@ -209,17 +209,16 @@ def test_the_floors_run_beside_an_engine_whose_launch_waits(monkeypatch):
         def made(*args, **kwargs):
             score = make(*args, **kwargs)
 
-            def launch(gains, stream=None):
+            def waits(gains, stream=None):
                 start = time.perf_counter()
-                if len(in_launch) < config.iterations:  # the final candidates' calls have none
+                if len(in_call) < config.iterations:  # the final candidates' calls have none
                     assert factored.wait(30), "the floors waited for the engine"
                     factored.clear()
                 itae = score(gains, stream)
-                in_launch.append(time.perf_counter() - start)
-                return lambda: itae
+                in_call.append(time.perf_counter() - start)
+                return itae
 
-            score.launch = launch
-            return score
+            return waits
 
         return made
 
@@ -228,14 +227,14 @@ def test_the_floors_run_beside_an_engine_whose_launch_waits(monkeypatch):
         scenarios, "make_evaluator", waiting(_stub_evaluator(scenarios.make_evaluator))
     )
     waited = tuning_loop.run([task], runs)
-    assert len(in_launch) >= 3  # the iterations' calls, then the final candidates'
+    assert len(in_call) >= 3  # the iterations' calls, then the final candidates'
     for a, b in zip(waited, at_once, strict=True):
         np.testing.assert_array_equal(a.gains, b.gains)
         assert a.history["combined"] == b.history["combined"]
         for k, (total, host) in enumerate(
             zip(a.history["iteration_s"], a.history["host_s"], strict=True)
         ):
-            assert 0 <= host <= total - in_launch[k] + 1e-6
+            assert 0 <= host <= total - in_call[k] + 1e-6
 
 
 def test_warp_refuses_a_call_beyond_its_buffers():
@@ -260,21 +259,6 @@ def test_warp_buffers_hold_every_split_of_the_batch(devices):
                     padded[axis] = length
                     assert padded[0] * padded[1] <= sized
     assert scenarios_count * (batch + 1) > scenarios_mjx.buffer_worlds(scenarios_count, batch, 1)
-
-
-@pytest.mark.parametrize("one_call", [True, False])
-def test_mjx_launch_gives_the_scores_call(one_call):
-    """MJX's `score.launch(gains, stream)()`, the call dispatched and then waited on, is the
-    plain call's answer to the bit, for the one-call evaluator and the reference alike."""
-    from exojax.core import loop as control_loop  # noqa: PLC0415
-
-    task = cfg.build_task(cfg.override(cfg.default_config(), steps=20, backend="mjx"))
-    batch = scenarios.stack([task, task])
-    score = scenarios.make_evaluator(batch, "mjx", one_call=one_call, devices=jax.devices()[:1])
-    gains = ZN[None, None] * np.random.default_rng(5).uniform(0.5, 2.0, (2, 3, 3, 3))
-    stream = control_loop.tuning_stream(1)
-    pending = score.launch(gains, stream)
-    np.testing.assert_array_equal(pending(), score(gains, stream))
 
 
 class _Floor:

@@ -128,10 +128,7 @@ def make_evaluator(
         devices: MJX: the JAX devices to split the batch over; None takes all of them.
 
     The one-call MJX evaluator also has `score.collectives(gains)`: the cross-device operations
-    compiled into that call (`exojax.engines.mjx.sharding.collectives`). Both MJX evaluators
-    have `score.launch(gains, stream=None)`: the call dispatched without waiting for it (JAX's
-    dispatch is asynchronous), returning a function that waits and gives `score`'s answer, so
-    the tuning loop computes the margin floors' factors while the device runs.
+    compiled into that call (`exojax.engines.mjx.sharding.collectives`).
     """
     if backend != "mujoco" and loops_differ(scenarios.tasks):
         # One MJX program closes over one loop: its delay line's length, its noise's scale.
@@ -152,12 +149,7 @@ def make_evaluator(
         def checked(gains, stream=None):
             return score(_check_gains(scenarios, gains), stream)
 
-        def launch(gains, stream=None):
-            return score.launch(_check_gains(scenarios, gains), stream)
-
         checked.collectives = score.collectives
-        if hasattr(score, "launch"):  # an evaluator wrapped without it is waited on
-            checked.launch = launch
         return checked
     return _make_each_mjx(scenarios, impl, batch)
 
@@ -172,7 +164,7 @@ def _make_each_mjx(scenarios: Scenarios, impl: str, batch: int | None):
     devices = [rollout_mjx.put(t, impl, batch) for t in scenarios.tasks]
     programs = [rollout_mjx.make_evaluate(t) for t in scenarios.tasks]
 
-    def launch(gains, stream=None):
+    def score(gains, stream=None):
         gains = jnp.asarray(_check_gains(scenarios, gains), jnp.float32)
         if impl == "warp":  # each scenario's buffers were sized for `batch` particles
             rollout_mjx.check_warp_worlds(batch, gains.shape[1])
@@ -182,10 +174,6 @@ def _make_each_mjx(scenarios: Scenarios, impl: str, batch: int | None):
             noisy = [rollout_mjx.with_noise(d, n) for d, n in zip(devices, tables, strict=True)]
         # Every scenario's program dispatched before any is waited on.
         out = [f(d, g) for f, d, g in zip(programs, noisy, gains, strict=True)]
-        return lambda: np.stack([np.asarray(x, float) for x in out])
+        return np.stack([np.asarray(x, float) for x in out])
 
-    def score(gains, stream=None):
-        return launch(gains, stream)()
-
-    score.launch = launch
     return score

@@ -29,11 +29,11 @@ one checkpoint (`exojax.tuning.state.Batch`); its history keeps each iteration's
 (`iteration_s`) and the part of them not spent waiting on the engine (`host_s`).
 
 The margin floors' factors of the iteration's sets are computed on a worker thread while the
-engine rolls them out: MJX on JAX's kernels returns from its launch at once (`score.launch`: JAX's
-dispatch is asynchronous), but the C engine and MJX on Warp's kernels run inside the call (on an
-H200, a launch on Warp's kernels returned only when the rollouts were done:
-`benchmarks/h200-2026-12-25/robust-warp-cvar/`), so the factors would otherwise wait for them.
-The factors do not depend on when they are computed: the results are the same to the bit.
+engine rolls them out, whatever the engine: the C engine and MJX on Warp's kernels return only
+when their rollouts are done (on an H200, an asynchronous dispatch on Warp's kernels still came
+back with them done: `benchmarks/h200-2026-12-25/robust-warp-cvar/`), so the factors computed
+between calls would have waited for them. The factors do not depend on when they are computed:
+the results are the same to the bit.
 
 A margin floor (`exojax.control.margin_floor`, one per scenario, or none) weights each rollout's
 ITAE by the floor's factor of its gains before the swarms see it, and sets are compared by their
@@ -285,33 +285,18 @@ class _Iterations:
         self.waited = 0.0  # seconds spent waiting on the engine since the last iteration's end
         self.alone: dict = {}  # run -> {a set's bytes: its floors' factor}: `_alone`
 
-    def _launch(self, gains: np.ndarray, stream, score=None) -> Callable[[], np.ndarray]:
-        """Start one engine call of `gains` (rows, width, K, C); its ITAE (rows, width, K) when
-        the returned function is called. An evaluator with `launch` may return before the engine
-        is done (MJX on JAX's kernels: JAX's dispatch is asynchronous; on Warp's kernels the
-        launch itself waits); any other is waited on here. Both count as the engine's time."""
+    def _engine(self, gains: np.ndarray, stream, score=None) -> np.ndarray:
+        """One engine call of `gains` (rows, width, K, C): its ITAE (rows, width, K), the call's
+        time counted as the engine's (`host_s` is the rest of an iteration)."""
         score = self.score if score is None else score
-        launch = getattr(score, "launch", None)
         start = time.perf_counter()
-        if launch is None:
-            itae = score(gains, stream)
-            pending = lambda: itae  # noqa: E731
-        else:
-            pending = launch(gains, stream)
-        # The engine's time, also where a launch returns only when the engine is done.
+        itae = np.asarray(score(gains, stream), np.float64)
         self.waited += time.perf_counter() - start
-
-        def result() -> np.ndarray:
-            start = time.perf_counter()
-            out = np.asarray(pending(), np.float64)
-            self.waited += time.perf_counter() - start
-            return out
-
-        return result
+        return itae
 
     def _scores(self, gains: list[np.ndarray], stream, score=None) -> list[np.ndarray]:
         """Each run's rows scored on its scenarios in one engine call: (scenarios, rows, K)."""
-        itae = self._launch(_pad([gains[i] for i, _ in self.layout], self.width), stream, score)()
+        itae = self._engine(_pad([gains[i] for i, _ in self.layout], self.width), stream, score)
         rows = [len(g) for g in gains]
         return _split_scores(itae, self.runs, self.layout, rows)
 
@@ -400,7 +385,7 @@ class _Iterations:
                 )
             )
             # Iteration k reads the loop's noise of its own stream: a resume draws the same.
-            itae = self._launch(call, control_loop.tuning_stream(k))()
+            itae = self._engine(call, control_loop.tuning_stream(k))
             factors, held = floored.result()
             for g, group in enumerate(self.groups):
                 self._update(g, group, itae, len(gains[group.members[0]]), factors)

@@ -444,8 +444,6 @@ def make_evaluator(
     ITAE (S, P, K), max error (S, P, 6), samples at a limit (S, P). `score.timed(gains,
     stream=None)` gives (that answer, {"compile_s", "run_s"}): the call compiled ahead of time,
     then run, each timed (host arrays out, so the run's time includes the device's work).
-    `score.launch(gains, stream=None)` dispatches the call and returns at once a function that
-    waits for it and gives the answer: the host works while the device runs.
 
     Args:
         scenarios: `exojax.engines.batch.Scenarios`.
@@ -524,15 +522,9 @@ def make_evaluator(
 
         return jax.tree.map(one, out)
 
-    def launch(gains, stream=None):
-        """The call dispatched, not waited on (JAX runs it asynchronously); the function it
-        returns waits and gives `score`'s answer, so the host may work meanwhile."""
-        fn, device, placed_gains = call(gains, stream)
-        out, p = fn(device, placed_gains), np.shape(gains)[1]
-        return lambda: answer(out, p)
-
     def score(gains, stream=None):
-        return launch(gains, stream)()
+        fn, device, placed_gains = call(gains, stream)
+        return answer(fn(device, placed_gains), np.shape(gains)[1])
 
     def timed(gains, stream=None):
         fn, device, placed_gains = call(gains, stream)
@@ -551,5 +543,4 @@ def make_evaluator(
 
     score.collectives = collectives
     score.timed = timed
-    score.launch = launch
     return score
