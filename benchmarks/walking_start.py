@@ -14,6 +14,7 @@ import numpy as np
 
 from exojax import config as cfg
 from exojax.engines.mujoco import rollout
+from exojax.runs import gains_files
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 ROWS = ROOT / "benchmarks" / "cpu-2026-12-22" / "loaded-stance" / "rows.json"
@@ -21,8 +22,7 @@ config = cfg.validate(
     cfg.override(cfg.load(ROOT / "experiments" / "loaded.toml"), backend="mujoco")
 )
 task = cfg.build_task(config)
-g = json.loads(ROWS.read_text())[0]["gains"]
-gains = np.array([[g[j][k] for k in ("kp", "ki", "kd")] for j in ("hip", "knee", "ankle")])
+gains = gains_files.coerce(json.loads(ROWS.read_text())[0]["gains"]).values
 weight = 9.81 * task.mj_model.body_subtreemass[0]
 print("start  mean_error_deg(hip_l knee_l ankle_l hip_r knee_r ankle_r)  at_limit  peak_BW(l r)")
 for name, t in (
