@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from exojax import config as cfg
-from exojax.body import addresses, gait_file, model, task, trajectory
+from exojax.body import addresses, gait_closure, gait_file, model, task, trajectory
 from exojax.body.anthropometry import Subject
 from exojax.core.joints import JOINT_NAMES
 from exojax.engines.mujoco import rollout as rollout_mujoco
@@ -389,6 +389,14 @@ def test_default_exo_section_is_the_file(mj_model):
         ({"support_fraction": 1.2}, "exo.support_fraction must be within [0, 1]"),
         ({"support_fraction": -0.1}, "exo.support_fraction must be within [0, 1]"),
         ({"support_damping": -1.0}, "exo.support_damping must not be negative"),
+        (
+            {"support": "harness", "harness_stiffness": -1.0},
+            "exo.harness_stiffness must not be negative",
+        ),
+        (
+            {"harness_stiffness": 1e4},
+            'exo.harness_stiffness is the harness\'s spring: set exo.support = "harness"',
+        ),
         ({"waist": 7.0}, "unknown key exo.waist"),
     ],
 )
@@ -421,6 +429,48 @@ def test_harness_carries_its_fraction_of_the_weight_at_every_height(fraction, he
     j = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, "trunk_z")
     assert mj_model.jnt_stiffness[j] == 0.0
     assert mj_model.dof_damping[mj_model.jnt_dofadr[j]] == exo.support_damping
+
+
+def test_harness_spring_needs_the_closed_gait():
+    """The spring rests at the closed gait's mean waist height: without gait.close there is none,
+    and the config says so in one line."""
+    with pytest.raises(cfg.ConfigError, match=re.escape("exo.harness_stiffness needs gait.close")):
+        cfg.from_dict({"exo": {"support": "harness", "harness_stiffness": 1e4}})
+
+
+def test_harness_spring_rests_at_the_closed_gaits_mean_waist_height():
+    """`harness_stiffness` adds k N/m about the closed gait's mean waist height beside the constant
+    force: at that height the trunk feels the harness's fraction alone, k per metre more below
+    it; the hip axis there is the closure's mean waist height. Without it the model is as
+    before (no tendon, so earlier runs' models are unchanged)."""
+    stiffness, fraction = 1e4, 0.3
+    config = cfg.from_dict(
+        {
+            "exo": {"support": "harness", "support_fraction": fraction, "harness_stiffness": 1e4},
+            "gait": {"close": True},
+        }
+    )
+    task = cfg.build_task(config)
+    mj_model = task.mj_model
+    spring = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_TENDON, model.SUPPORT_SPRING)
+    rest = mj_model.tendon_lengthspring[spring, 0]
+    assert mj_model.tendon_lengthspring[spring, 1] == rest
+    weight = mj_model.body_mass.sum() * -mj_model.opt.gravity[2]
+    assert _trunk_z_force(mj_model, rest) == pytest.approx(fraction * weight, rel=1e-12)
+    below = _trunk_z_force(mj_model, rest - 0.01) - _trunk_z_force(mj_model, rest)
+    assert below == pytest.approx(stiffness * 0.01, rel=1e-9)
+    closure = gait_closure.closed(
+        gait_file.cycle_for(config.gait), gait_closure.leg_of(config.subject, config.exo)
+    )
+    data = mujoco.MjData(mj_model)
+    data.qpos[:] = mj_model.qpos0
+    data.qpos[task.adr.trunk_z_qpos] = rest
+    mujoco.mj_kinematics(mj_model, data)
+    hip = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, "hip_l")
+    assert data.xanchor[hip, 2] == pytest.approx(closure.trunk_z.mean(), abs=1e-12)
+    # The task's model is a copy: the rest height is its gait's.
+    assert model.load_model(None, config.exo).tendon_lengthspring[0, 0] == 0.0
+    assert model.load_model(None, model.ExoFrame(support="harness")).ntendon == 0
 
 
 def test_the_bars_support_is_the_former_spring(mj_model):

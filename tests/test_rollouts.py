@@ -294,3 +294,31 @@ def test_warp_implementation_matches_the_c_engine():
 
     warn = OverflowType(device.mjx_model.opt._impl.warn_overflow)
     assert warn == OverflowType.ALL & ~OverflowType.LS_ITERATIONS
+
+
+def test_harness_spring_on_mjx_equals_the_c_engine_in_float64():
+    """The harness's spring (a fixed tendon on trunk_z, `[exo] harness_stiffness`) is the same
+    physics on MJX: over 300 steps of the loaded walk with the feet on the floor, MJX in float64
+    equals the C engine's ITAE to 1e-9 (in float32 the loaded walk amplifies round-off:
+    benchmarks/cpu-2026-12-25/loaded-parity/)."""
+    import jax
+
+    from exojax import config as cfg
+
+    config = cfg.from_dict(
+        {
+            "run": {"steps": 300},
+            "exo": {"support": "harness", "harness_stiffness": 1e4, "support_damping": 2000.0},
+            "gait": {"close": True},
+        }
+    )
+    loaded = cfg.build_task(config)
+    assert loaded.mj_model.ntendon == 1 and addresses.legs_bear_weight(loaded.mj_model)
+    gains = np.array([[[600.0, 300.0, 30.0], [400.0, 200.0, 20.0], [150.0, 60.0, 5.0]]])
+    c_itae = rollout_mujoco.evaluate(loaded, gains)
+    with jax.enable_x64(True):
+        mjx_itae = rollout_mjx.evaluate(loaded, gains)
+    np.testing.assert_allclose(mjx_itae, c_itae, rtol=1e-9)
+    # The feet bore weight in those steps: the spring and the contacts both acted.
+    forces = rollout_mujoco.traces(loaded, gains[0])["foot_force"]
+    assert forces.sum(axis=1).max() > 0.3 * 893.0

@@ -27,6 +27,8 @@ from exojax.core import pid_kernel
 MODEL_PATH = pathlib.Path(__file__).resolve().parents[1] / "models" / "exo_human.xml"
 GRAVITY = 9.81
 SIDES = ("l", "r")
+# The harness's spring (`ExoFrame.harness_stiffness`): a fixed tendon of the trunk's height.
+SUPPORT_SPRING = "support_spring"
 # What holds the trunk up (ExoFrame.support).
 SUPPORTS = ("bars", "harness")
 
@@ -56,6 +58,11 @@ class ExoFrame:
     support_stiffness: float = 1.0e4  # "bars": the arms on the bars, N/m
     support_fraction: float = 0.3  # "harness": the share of the model's weight it carries
     support_damping: float = 100.0  # "harness": vertical damping on the trunk, N s/m
+    # "harness": a vertical spring on the trunk about the reference's mean waist height, N/m, beside
+    # the constant force: the arms on the parallel bars (or a harness on a spring) carry more as the
+    # waist sinks and less as it rises; 0: the constant force alone. Its rest height is the gait's
+    # (`exojax.body.task.support_spring_rest`), so it needs `[gait] close`.
+    harness_stiffness: float = 0.0
     # "harness": the trunk pitches about the waist, held upright by the arms on the bars as a
     # torsional spring-damper, N m/rad and N m s/rad; 0 stiffness: it does not pitch (no joint)
     trunk_pitch_stiffness: float = 500.0
@@ -227,6 +234,15 @@ def build_spec(
         z.stiffness = [0.0, 0.0, 0.0]
         z.springref = 0.0
         z.damping = [exo.support_damping, 0.0, 0.0]
+        if exo.harness_stiffness > 0:
+            # A fixed tendon of trunk_z alone, not the slide's own spring: the slide stays free, as
+            # the loaded model is known by (`addresses.legs_bear_weight`), and the spring's rest
+            # height is set once the gait is known (`task.support_spring_rest`).
+            spring = spec.add_tendon()
+            spring.name = SUPPORT_SPRING
+            spring.stiffness = [exo.harness_stiffness, 0.0, 0.0]
+            spring.springlength = [0.0, 0.0]
+            spring.wrap_joint("trunk_z", 1.0)
         if exo.trunk_pitch_stiffness > 0:
             # A person's trunk is not held upright by the world: held so, a stance leg's three
             # joints and the flat foot close a loop whose integrals can wind up against each

@@ -223,6 +223,15 @@ def make_task(
         gait_file.check_ranges(cycle, ranges, "the gait cycle closed on the model")
     else:
         closure = None
+    spring = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_TENDON, model.SUPPORT_SPRING)
+    if spring >= 0:
+        if closure is None:
+            raise model.ModelError(
+                "exo.harness_stiffness needs gait.close = true: the spring rests at the closed "
+                "gait's mean waist height"
+            )
+        mj_model = copy.copy(mj_model)  # the rest height is this gait's: the model given stays
+        mj_model.tendon_lengthspring[spring] = support_spring_rest(mj_model, adr, closure)
     qref = trajectory.reference_table(gait, cycle, mj_model.opt.timestep, steps)
     # The velocity of the very reference tracked (the closed cycle's where gait.close corrects
     # it: itself a table played by the same spline), at the same samples.
@@ -233,6 +242,21 @@ def make_task(
     _check_clear_of_floor(mj_model, adr, qpos0)
     control = control or default_control_config()
     return Task(mj_model, adr, qref, qpos0, qvel0, control, loop, vref)
+
+
+def support_spring_rest(
+    mj_model: mujoco.MjModel, adr: addresses.Addresses, closure: gait_closure.Closure
+) -> float:
+    """The harness spring's rest (`ExoFrame.harness_stiffness`), in trunk_z's coordinate: the
+    closed gait's mean waist height, so that over a cycle walked as the reference walks it the
+    spring's force averages zero and the harness carries its `support_fraction`, as without it."""
+    mj_data = mujoco.MjData(mj_model)
+    mj_data.qpos[:] = mj_model.qpos0
+    mj_data.qpos[adr.trunk_z_qpos] = 0.0
+    mujoco.mj_kinematics(mj_model, mj_data)
+    # closure.trunk_z is the hip axis's height (the waist's), which trunk_z moves one for one.
+    hip = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, "hip_l")
+    return float(np.mean(closure.trunk_z) - mj_data.xanchor[hip, 2])
 
 
 def walking_start(

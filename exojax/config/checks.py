@@ -82,6 +82,11 @@ def _exo_checks(exo: ExoFrame) -> list[tuple[bool, str]]:
         ),
         (0 <= exo.support_fraction <= 1, "exo.support_fraction must be within [0, 1]"),
         (exo.support_damping >= 0, "exo.support_damping must not be negative"),
+        (exo.harness_stiffness >= 0, "exo.harness_stiffness must not be negative"),
+        (
+            exo.harness_stiffness == 0 or exo.support == "harness",
+            'exo.harness_stiffness is the harness\'s spring: set exo.support = "harness"',
+        ),
         (exo.trunk_pitch_stiffness >= 0, "exo.trunk_pitch_stiffness must not be negative"),
         (exo.trunk_pitch_damping >= 0, "exo.trunk_pitch_damping must not be negative"),
     ]
@@ -114,6 +119,11 @@ def _model_checks(config: Config) -> list[tuple[bool, str]]:
         (
             0 < config.gait.clearance <= 0.1,
             "gait.clearance must be within (0, 0.1] m (the mid-swing target of gait.close)",
+        ),
+        (
+            config.exo.harness_stiffness == 0 or config.gait.close,
+            "exo.harness_stiffness needs gait.close = true: the spring rests at the closed gait's "
+            "mean waist height",
         ),
     ]
 

@@ -141,6 +141,17 @@ def check_warp_worlds(sized: int, worlds: int) -> None:
         )
 
 
+def _as_stepped(mjx_model, data):
+    """`data` with every leaf in the dtype `mjx.step` returns it in, as a scan's carry must be.
+    In float64 (`jax.enable_x64`) a step returns a tendon's wrap indices as int64 where
+    `make_data` made them int32 (the harness's spring is a tendon); in float32 they agree and
+    `data` is returned as it is."""
+    if jax.dtypes.canonicalize_dtype(jnp.float64) != jnp.float64:
+        return data
+    stepped = jax.eval_shape(mjx.step, mjx_model, data)
+    return jax.tree.map(lambda x, s: x if x.dtype == s.dtype else x.astype(s.dtype), data, stepped)
+
+
 def device_of(task: Task, mjx_model, data0) -> Device:
     """`task`'s Device on a put model and its data: the task's initial state, reference, limits,
     noise (the evaluation stream's) and, where its law reads it, the reference's velocity."""
@@ -278,7 +289,7 @@ def make_rollout(
         error0 = device.qref[0] - q0
         zeros = jnp.zeros_like(error0)
         carry = (
-            device.data0,
+            _as_stepped(device.mjx_model, device.data0),
             pid.init_law(law, _measured_error(device, device.qref[0], q0, 0), jnp),
             pid.hold_init(error0.shape, delay, jnp),
             zeros,
