@@ -96,7 +96,7 @@ def row(name: str, iterations: int, out: pathlib.Path, path: pathlib.Path = LOAD
         "duty_factor": [feet[s]["duty_factor"] for s in ("l", "r")],
         "double_support": loading["double_support"],
         "peak_bw": [feet[s]["peak_bw"] for s in ("l", "r")],
-        "heel_strike_bw": [feet[s]["heel_strike_transient_bw"] or 0.0 for s in ("l", "r")],
+        "heel_strike_bw": [feet[s]["heel_strike_transient_bw"] for s in ("l", "r")],
         "push_off_to_loading": [feet[s]["push_off_to_loading"] for s in ("l", "r")],
         "clearance": [loading["min_clearance_mm"], loading["swing_contacts"]],
         "penetration_mm": loading["penetration_mm"],
