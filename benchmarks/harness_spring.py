@@ -27,6 +27,11 @@ FIXED = {
 SUPPORTS = [(0.0, 100.0), (0.0, 2000.0), (5000.0, 2000.0), (1.0e4, 1000.0), (1.0e4, 2000.0)]
 
 
+def _rounded(value: float | None) -> float | None:
+    """A figure to two decimals; None (not measured: no heel strike in the window) as it is."""
+    return None if value is None else round(value, 2)
+
+
 def figures(metrics: dict) -> dict:
     loading = metrics["loading"]
     feet = loading["feet"]
@@ -36,7 +41,7 @@ def figures(metrics: dict) -> dict:
         "duty_factor": [round(feet[s]["duty_factor"], 3) for s in "lr"],
         "double_support": round(loading["double_support"], 3),
         "peak_bw": [round(feet[s]["peak_bw"], 2) for s in "lr"],
-        "heel_strike_bw": [round(feet[s]["heel_strike_transient_bw"] or 0.0, 2) for s in "lr"],
+        "heel_strike_bw": [_rounded(feet[s]["heel_strike_transient_bw"]) for s in "lr"],
         "clearance_mm_contacts": [round(loading["min_clearance_mm"], 1), loading["swing_contacts"]],
         "penetration_mm": round(loading["penetration_mm"], 1),
         "stance_slip_mm": round(loading["stance_slip_mm"], 1),

@@ -450,8 +450,8 @@ def test_harness_spring_rests_at_the_closed_gaits_mean_waist_height():
             "gait": {"close": True},
         }
     )
-    task = cfg.build_task(config)
-    mj_model = task.mj_model
+    loaded = cfg.build_task(config)
+    mj_model = loaded.mj_model
     spring = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_TENDON, model.SUPPORT_SPRING)
     rest = mj_model.tendon_lengthspring[spring, 0]
     assert mj_model.tendon_lengthspring[spring, 1] == rest
@@ -464,7 +464,7 @@ def test_harness_spring_rests_at_the_closed_gaits_mean_waist_height():
     )
     data = mujoco.MjData(mj_model)
     data.qpos[:] = mj_model.qpos0
-    data.qpos[task.adr.trunk_z_qpos] = rest
+    data.qpos[loaded.adr.trunk_z_qpos] = rest
     mujoco.mj_kinematics(mj_model, data)
     hip = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, "hip_l")
     assert data.xanchor[hip, 2] == pytest.approx(closure.trunk_z.mean(), abs=1e-12)
