@@ -30,14 +30,14 @@ import numpy as np
 
 from exojax import api
 from exojax import config as cfg
+from exojax.body import task as body_task
 from exojax.body import uncertainty
 from exojax.certify import score
 from exojax.runs import gains_files
 
-CONVERGED = {"iterations": 100, "ls_iterations": 50, "tolerance": 1e-12}
-
 
 def _with_solver(tasks, **opt):
+    """The tasks on copies of their models with these solver options (`opt.ls_iterations`, ...)."""
     out = []
     for t in tasks:
         m = copy.copy(t.mj_model)
@@ -68,7 +68,7 @@ def main() -> None:
             _with_solver(worlds, ls_iterations=model_cap), gains
         ),
         "c_world": lambda: score.world_metrics(worlds, gains),
-        "c_converged": lambda: score.world_metrics(_with_solver(worlds, **CONVERGED), gains),
+        "c_converged": lambda: score.world_metrics([body_task.converged(w) for w in worlds], gains),
     }
     if not args.no_mjx:
         runs["mjx_world"] = lambda: score.world_metrics_mjx(
@@ -94,7 +94,7 @@ def main() -> None:
         "mjx_precision": args.precision,
         "model_ls_iterations": model_cap,
         "world_ls_iterations": [w.mj_model.opt.ls_iterations for w in worlds],
-        "converged_solver": CONVERGED,
+        "converged_solver": body_task.CONVERGED_SOLVER,
         "itae": {k: v.tolist() for k, v in itae.items()},
         "relative_difference": {k: v.tolist() for k, v in against.items()},
         "max_relative_difference": {k: float(v.max()) for k, v in against.items()},

@@ -12,7 +12,6 @@ precision, the C engine's arithmetic.
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import pathlib
 import sys
@@ -23,7 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from exojax import config as cfg
+from exojax.body import task as body_task
 from exojax.body.model import ExoFrame
+from exojax.certify import score
 from exojax.engines.mjx import rollout as rollout_mjx
 from exojax.engines.mujoco import rollout as rollout_mujoco
 from exojax.runs.jsonio import write_json
@@ -37,7 +38,6 @@ GAINS = np.array(
     float,
 )
 STEPS_SHOWN = (10, 100, 500, 1000, 2000, 3000, 3999)
-CONVERGED = {"iterations": 100, "ls_iterations": 50, "tolerance": 1e-12}
 
 
 def _relative(a, b):
@@ -48,7 +48,7 @@ def _relative(a, b):
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=pathlib.Path, required=True)
-    p.add_argument("--precision", choices=("float32", "float64"), default="float32")
+    p.add_argument("--precision", choices=score.MJX_PRECISIONS, default="float32")
     args = p.parse_args(argv)
     with jax.enable_x64(args.precision == "float64"):
         return _measure(args)
@@ -66,11 +66,7 @@ def _measure(args) -> int:
     task = cfg.build_task(config)
     c_itae = rollout_mujoco.evaluate(task, GAINS)
     iterations = int(rollout_mujoco.solver_iterations(task, GAINS[0]).max())
-    solved_model = copy.copy(task.mj_model)
-    for key, value in CONVERGED.items():
-        setattr(solved_model.opt, key, value)
-    solved = dataclasses.replace(task, mj_model=solved_model)
-    solved_itae = rollout_mujoco.evaluate(solved, GAINS)
+    solved_itae = rollout_mujoco.evaluate(body_task.converged(task), GAINS)
     evaluate = rollout_mjx.make_evaluate(task)
     device = rollout_mjx.put(task)
     started = time.perf_counter()
@@ -86,7 +82,7 @@ def _measure(args) -> int:
         "c_itae": c_itae.tolist(),
         "mjx_itae": mjx_itae.tolist(),
         "c_converged_itae": solved_itae.tolist(),
-        "converged_solver": CONVERGED,
+        "converged_solver": body_task.CONVERGED_SOLVER,
         "relative_difference": _relative(mjx_itae, c_itae).tolist(),
         "c_against_converged": _relative(c_itae, solved_itae).tolist(),
         "mjx_against_converged": _relative(mjx_itae, solved_itae).tolist(),

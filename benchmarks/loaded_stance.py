@@ -81,14 +81,27 @@ def row(name: str, iterations: int, out: pathlib.Path, path: pathlib.Path = LOAD
     started = time.perf_counter()
     result = tuning.run(config, out / name, force=True)
     metrics, _ = evaluation.simulate(config, result["gains"], "mujoco")
-    loading = metrics["loading"]
-    feet = loading["feet"]
     measured = {
         "subject": name,
         "height_m": config.subject.height,
         "mass_kg": config.subject.mass,
         "iterations": iterations,
         "gains": result["gains"],
+        **figures(metrics),
+        "wall_s": time.perf_counter() - started,
+    }
+    fraction = config.exo.support_fraction
+    measured["met"] = {
+        label: _met(test, measured[key]) for label, (key, test) in criteria(fraction).items()
+    }
+    return measured
+
+
+def figures(metrics: dict) -> dict:
+    """Issue 25's figures of one evaluation's metrics.json content (what `criteria` reads)."""
+    loading = metrics["loading"]
+    feet = loading["feet"]
+    return {
         "itae_total": metrics["itae"]["total"],
         "diverged": bool(metrics.get("diverged")),
         "legs_mean_bw": loading["legs_share_bw"]["mean"],
@@ -106,13 +119,7 @@ def row(name: str, iterations: int, out: pathlib.Path, path: pathlib.Path = LOAD
             (v for v in loading["torque_limit_fraction"].values() if v is not None), default=None
         ),
         "worst_margins": list(margins.worst(metrics["margins"])),
-        "wall_s": time.perf_counter() - started,
     }
-    fraction = config.exo.support_fraction
-    measured["met"] = {
-        label: _met(test, measured[key]) for label, (key, test) in criteria(fraction).items()
-    }
-    return measured
 
 
 def table(rows: list[dict]) -> str:

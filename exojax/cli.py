@@ -376,7 +376,7 @@ def _certify_parser(sub) -> None:
     )
     c.add_argument(
         "--precision",
-        choices=("float32", "float64"),
+        choices=("float32", "float64"),  # certify.MJX_PRECISIONS, not imported to parse
         default="float32",
         help="MJX's arithmetic (--backend mjx or auto, JAX's kernels): float32, the default, or "
         "float64, as the C engine computes, for worlds at a torque limit or in dry friction, "

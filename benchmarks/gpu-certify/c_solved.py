@@ -17,21 +17,17 @@ per_world_passed) that `compare.py` reads:
 from __future__ import annotations
 
 import argparse
-import copy
-import dataclasses
 import json
 import pathlib
 import time
 
 from exojax import api
 from exojax import config as cfg
+from exojax.body import task as body_task
 from exojax.body import uncertainty
 from exojax.certify import score
 from exojax.engines import choice
 from exojax.runs import gains_files
-
-# As benchmarks/solver_accuracy.py's converged solve.
-CONVERGED = {"iterations": 100, "ls_iterations": 50, "tolerance": 1e-12}
 
 
 def main() -> None:
@@ -49,13 +45,7 @@ def main() -> None:
     _, tasks = uncertainty.worlds_of(
         task, config.uncertainty, seed, uncertainty.CERTIFY, args.draws
     )
-    solved = []
-    for t in tasks:
-        m = copy.copy(t.mj_model)
-        m.opt.iterations = CONVERGED["iterations"]
-        m.opt.ls_iterations = CONVERGED["ls_iterations"]
-        m.opt.tolerance = CONVERGED["tolerance"]
-        solved.append(dataclasses.replace(t, mj_model=m))
+    solved = [body_task.converged(t) for t in tasks]
     metrics = score.world_metrics(solved, gain_set.values)
     passed, _ = score.judge(metrics, config.certify)
     found = {
@@ -65,7 +55,7 @@ def main() -> None:
         "dt": task.dt,
         "engine": "mujoco",
         "device": choice.device_name("mujoco"),
-        "solver": CONVERGED,
+        "solver": body_task.CONVERGED_SOLVER,
         "seconds": time.perf_counter() - began,
         "per_world": {k: values.tolist() for k, values in metrics.items()},
         "per_world_passed": [bool(p) for p in passed],

@@ -244,6 +244,19 @@ def make_task(
     return Task(mj_model, adr, qref, qpos0, qvel0, control, loop, vref)
 
 
+# The solver run to convergence: the yardstick a model's solver cap is measured against
+# (models/README.md, "Solver options"; benchmarks/solver_accuracy.py).
+CONVERGED_SOLVER = {"iterations": 100, "ls_iterations": 50, "tolerance": 1e-12}
+
+
+def converged(task: Task) -> Task:
+    """`task` on a copy of its model whose solver runs to convergence (`CONVERGED_SOLVER`)."""
+    mj_model = copy.copy(task.mj_model)
+    for key, value in CONVERGED_SOLVER.items():
+        setattr(mj_model.opt, key, value)
+    return dataclasses.replace(task, mj_model=mj_model)
+
+
 def support_spring_rest(
     mj_model: mujoco.MjModel, adr: addresses.Addresses, closure: gait_closure.Closure
 ) -> float:
